@@ -1,0 +1,41 @@
+"""snapshotrl: students that start their episodes from exact snapshots of a teacher's states.
+
+The core (this package's top level) needs only numpy, gymnasium and mujoco:
+
+>>> import snapshotrl
+>>> sorted(n for n in snapshotrl.__all__ if n[0].islower())
+['capture', 'collect', 'fingerprint', 'register_stateless_wrapper', 'restore', 'verify']
+"""
+
+__version__ = "0.1.0"
+
+from .errors import DatasetFileError, SnapshotError, SnapshotMismatchError, UnsupportedEnvError
+from .snapshot import (
+    EnvFingerprint,
+    Snapshot,
+    SupportsSnapshot,
+    capture,
+    fingerprint,
+    register_stateless_wrapper,
+    restore,
+)
+from .dataset import ReplayReport, SnapshotDataset, collect, verify  # noqa: E402 (needs __version__)
+
+__all__ = [
+    "DatasetFileError",
+    "EnvFingerprint",
+    "ReplayReport",
+    "Snapshot",
+    "SnapshotDataset",
+    "SnapshotError",
+    "SnapshotMismatchError",
+    "SupportsSnapshot",
+    "UnsupportedEnvError",
+    "__version__",
+    "capture",
+    "collect",
+    "fingerprint",
+    "register_stateless_wrapper",
+    "restore",
+    "verify",
+]

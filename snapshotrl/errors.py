@@ -1,0 +1,22 @@
+"""Errors raised by snapshotrl. Each one says what is wrong and what to do about it."""
+
+from __future__ import annotations
+
+
+class SnapshotError(Exception):
+    """Base class of every error snapshotrl raises on purpose."""
+
+
+class UnsupportedEnvError(SnapshotError, TypeError):
+    """The env (or a wrapper in its stack) cannot be snapshotted exactly.
+
+    snapshotrl never falls back to an approximate copy: it raises this instead.
+    """
+
+
+class SnapshotMismatchError(SnapshotError, ValueError):
+    """A snapshot was taken in an env that differs from the one it is restored into."""
+
+
+class DatasetFileError(SnapshotError, ValueError):
+    """A dataset file is truncated, corrupted, or not a snapshotrl dataset."""

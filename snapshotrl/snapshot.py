@@ -1,0 +1,692 @@
+"""Exact environment snapshots.
+
+``capture(env)`` records everything a gymnasium env needs to continue from where it is now;
+``restore(other_env, snap)`` puts another env built the same way into that state, so that
+stepping both with the same actions gives bit-identical observations, rewards, ``terminated``
+and ``truncated`` -- also across the next ``reset()``, because the env's RNG is restored too.
+
+>>> import gymnasium as gym, snapshotrl
+>>> env = gym.make("Hopper-v4")
+>>> _ = env.reset(seed=0)
+>>> snap = snapshotrl.capture(env)
+>>> other = gym.make("Hopper-v4")
+>>> obs, info = snapshotrl.restore(other, snap)
+>>> action = env.action_space.sample()
+>>> bool((env.step(action)[0] == other.step(action)[0]).all())
+True
+
+What a snapshot holds (``env`` is the whole wrapper stack ``gym.make`` returns):
+
+* the simulator state. MuJoCo: ``mj_getState`` with the ``mjSTATE_INTEGRATION`` signature
+  (looked up by name: its integer differs between MuJoCo versions), plus the derived arrays
+  the env reads before it steps (Ant: ``xpos``; Humanoid: ``xipos``; ...). ``set_state(qpos,
+  qvel)`` is not exact: it leaves ``qacc_warmstart`` behind. Classic-control envs: their small
+  state array. Any other env can take part by offering ``get_snapshot_state``,
+  ``set_snapshot_state`` and ``get_snapshot_observation`` (see :class:`SupportsSnapshot`).
+* the observation the env last returned, which ``restore`` returns;
+* wrapper state: ``TimeLimit``'s elapsed steps, ``OrderEnforcing``'s "has been reset",
+  ``RecordEpisodeStatistics``'s running return and length;
+* the env's ``np_random`` state, which only its next ``reset()`` reads;
+* an :class:`EnvFingerprint`: what another env must match to receive the snapshot.
+
+Exactness is promised within one simulator version on one machine architecture; restoring
+elsewhere raises :class:`SnapshotMismatchError` saying what differs. Envs or wrappers
+snapshotrl cannot copy exactly raise :class:`UnsupportedEnvError`; there is no approximate
+fallback (``copy.deepcopy`` of a MuJoCo env rebuilds it at time 0).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import inspect
+import json
+import math
+import platform
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Protocol, runtime_checkable
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.wrappers import (
+    ClipAction,
+    ClipReward,
+    DtypeObservation,
+    FilterObservation,
+    FlattenObservation,
+    OrderEnforcing,
+    PassiveEnvChecker,
+    RecordEpisodeStatistics,
+    RescaleAction,
+    RescaleObservation,
+    ReshapeObservation,
+    TimeLimit,
+    TransformAction,
+    TransformObservation,
+    TransformReward,
+)
+
+from ._rng import GeneratorState
+from .errors import SnapshotError, SnapshotMismatchError, UnsupportedEnvError
+
+__all__ = [
+    "EnvFingerprint",
+    "Snapshot",
+    "SupportsSnapshot",
+    "capture",
+    "fingerprint",
+    "register_stateless_wrapper",
+    "restore",
+]
+
+MUJOCO_SIGNATURE = "mjSTATE_INTEGRATION"
+
+# Wrappers that keep no state between steps (pure functions of their input), so a snapshot
+# need not record anything for them. Exact types only: a subclass may add state.
+_STATELESS_WRAPPERS: set[type] = {
+    ClipAction,
+    RescaleAction,
+    TransformAction,
+    ClipReward,
+    TransformReward,
+    DtypeObservation,
+    FilterObservation,
+    FlattenObservation,
+    RescaleObservation,
+    ReshapeObservation,
+    TransformObservation,
+}
+
+# Constructor arguments that only change rendering, never the dynamics.
+_RENDER_KWARGS = {
+    "render_mode",
+    "width",
+    "height",
+    "camera_id",
+    "camera_name",
+    "default_camera_config",
+    "visual_options",
+    "max_geom",
+}
+
+# MjData arrays that are *derived* from the state (MuJoCo recomputes them in the next step)
+# but that an env may read before it steps: restoring only the state would leave them stale.
+_ANT_HUMANOID_DERIVED = ("xpos", "xipos", "cinert", "cvel", "qfrc_actuator", "cfrc_ext")
+_KNOWN_DERIVED: dict[str, tuple[str, ...]] = {}
+for _version in ("v4", "v5"):
+    for _module, _cls, _fields in (
+        ("hopper", "HopperEnv", ()),
+        ("walker2d", "Walker2dEnv", ()),
+        ("half_cheetah", "HalfCheetahEnv", ()),
+        ("swimmer", "SwimmerEnv", ()),
+        ("ant", "AntEnv", _ANT_HUMANOID_DERIVED),
+        ("humanoid", "HumanoidEnv", _ANT_HUMANOID_DERIVED),
+        ("humanoidstandup", "HumanoidStandupEnv", _ANT_HUMANOID_DERIVED),
+    ):
+        _KNOWN_DERIVED[f"gymnasium.envs.mujoco.{_module}_{_version}.{_cls}"] = _fields
+# For MuJoCo envs we have not read the code of: everything mj_step / mj_rnePostConstraint
+# compute that an env is likely to read. Bigger snapshots, but exact for more envs. An env
+# class can name its own list in a `snapshot_derived_fields` attribute.
+DEFAULT_MUJOCO_DERIVED = (
+    "xpos", "xquat", "xmat", "xipos", "ximat", "xanchor", "xaxis", "geom_xpos", "geom_xmat",
+    "site_xpos", "site_xmat", "subtree_com", "cinert", "cvel", "cacc", "cfrc_int", "cfrc_ext",
+    "qfrc_actuator", "qfrc_bias", "qfrc_passive", "qfrc_constraint", "qacc", "actuator_force",
+    "actuator_length", "actuator_velocity", "ten_length", "ten_velocity", "sensordata",
+)  # fmt: skip
+
+
+@runtime_checkable
+class SupportsSnapshot(Protocol):
+    """What an env (its ``unwrapped``) offers to be snapshotted when snapshotrl has no adapter.
+
+    ``get_snapshot_state`` returns a 1-D array of fixed size that ``set_snapshot_state`` turns
+    back into exactly the same simulator state (it is stored as float64, so integers are exact
+    up to 2**53). ``get_snapshot_observation`` returns the observation the env last returned.
+    State the env keeps in ``np_random`` need not be included: snapshotrl restores it.
+
+    >>> import numpy as np, gymnasium as gym, snapshotrl
+    >>> class Counter(gym.Env):
+    ...     observation_space = gym.spaces.Box(0, np.inf, (1,))
+    ...     action_space = gym.spaces.Discrete(2)
+    ...     def reset(self, *, seed=None, options=None):
+    ...         super().reset(seed=seed)
+    ...         self.count = 0.0
+    ...         return self.get_snapshot_observation(), {}
+    ...     def step(self, action):
+    ...         self.count += float(action)
+    ...         return self.get_snapshot_observation(), 1.0, False, False, {}
+    ...     def get_snapshot_state(self):
+    ...         return np.array([self.count])
+    ...     def set_snapshot_state(self, state):
+    ...         self.count = float(state[0])
+    ...     def get_snapshot_observation(self):
+    ...         return np.array([self.count], dtype=np.float32)
+    >>> env = Counter(); _ = env.reset(seed=0); _ = env.step(1)
+    >>> snapshotrl.restore(Counter(), snapshotrl.capture(env))[0]
+    array([1.], dtype=float32)
+    """
+
+    def get_snapshot_state(self) -> np.ndarray: ...
+
+    def set_snapshot_state(self, state: np.ndarray) -> None: ...
+
+    def get_snapshot_observation(self) -> Any: ...
+
+
+@dataclass(frozen=True)
+class EnvFingerprint:
+    """What must be equal between the env a snapshot was taken in and the env it goes into."""
+
+    env_id: str
+    env_kwargs: str  # canonical JSON of the constructor kwargs, defaults filled in
+    max_episode_steps: int | None  # of the TimeLimit wrapper; None without one
+    simulator: str  # "mujoco", "classic_control", "protocol"
+    state_layout: str  # e.g. "mjSTATE_INTEGRATION"
+    state_size: int | None  # None where only the env knows (the protocol)
+    derived_fields: tuple[str, ...]
+    derived_size: int
+    observation_shape: tuple[int, ...]
+    observation_dtype: str
+    observation_wrappers: tuple[str, ...]  # the wrappers that transform the stored observation
+    simulator_version: str  # MuJoCo version (gymnasium's for classic control)
+    machine: str  # CPU architecture: floating point results are exact only on the same one
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EnvFingerprint:
+        names = {f.name for f in dataclasses.fields(cls)}
+        missing = names - set(data)
+        if missing:
+            raise ValueError(f"fingerprint lacks {sorted(missing)}")
+        values = {k: data[k] for k in names}
+        for key in ("derived_fields", "observation_shape", "observation_wrappers"):
+            values[key] = tuple(values[key])
+        return cls(**values)
+
+    def differences(self, env: EnvFingerprint) -> list[str]:
+        """Human-readable lines, one per field in which ``env`` differs from this fingerprint."""
+        lines = []
+        for field in dataclasses.fields(self):
+            mine, theirs = getattr(self, field.name), getattr(env, field.name)
+            if mine == theirs:
+                continue
+            if field.name == "env_kwargs":
+                lines.extend(_kwargs_differences(mine, theirs))
+                continue
+            label = _FIELD_LABELS.get(field.name, field.name.replace("_", " "))
+            if field.name == "simulator_version":
+                label = {"mujoco": "MuJoCo version", "classic_control": "gymnasium version"}.get(
+                    self.simulator, label
+                )
+            lines.append(f"{label}: {mine!r} in the snapshot, {theirs!r} in the env")
+        return lines
+
+
+_FIELD_LABELS = {
+    "env_id": "env id",
+    "max_episode_steps": "time limit (max_episode_steps)",
+    "state_size": "state size",
+    "derived_fields": "derived MuJoCo arrays",
+    "machine": "machine architecture",
+}
+
+
+def _kwargs_differences(mine: str, theirs: str) -> list[str]:
+    a, b = json.loads(mine), json.loads(theirs)
+    return [
+        f"env kwarg {key}: {a.get(key, '<absent>')!r} in the snapshot, "
+        f"{b.get(key, '<absent>')!r} in the env"
+        for key in sorted(set(a) | set(b))
+        if a.get(key, "<absent>") != b.get(key, "<absent>")
+    ]
+
+
+@dataclass(eq=False, slots=True)
+class Snapshot:
+    """Everything needed to continue an env exactly: small arrays and a few scalars.
+
+    Made by :func:`capture` or taken from a :class:`~snapshotrl.SnapshotDataset`. Treat it as
+    read-only. (It is not a frozen dataclass because freezing triples the cost of making one,
+    and a capture should cost little next to an env step.)
+    """
+
+    fingerprint: EnvFingerprint  # shared by all snapshots of one env: costs a pointer each
+    state: np.ndarray  # float64 simulator state
+    derived: np.ndarray  # float64 derived arrays, concatenated (often empty)
+    observation: np.ndarray  # what the env last returned; restore returns a copy
+    elapsed_steps: int  # TimeLimit's counter; -1 without a TimeLimit
+    rng_state: bytes  # the env's PCG64 np_random: 5 native-endian uint64 words
+    episode_return: float  # RecordEpisodeStatistics' running return; nan without one
+    episode_length: int  # RecordEpisodeStatistics' running length; -1 without one
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of array data held (the shared fingerprint not counted)."""
+        arrays = self.state.nbytes + self.derived.nbytes + self.observation.nbytes
+        return arrays + len(self.rng_state) + 16  # + elapsed steps, episode return and length
+
+
+# --------------------------------------------------------------------------------------
+# Simulator adapters: read and write the state of `env.unwrapped`.
+
+
+class _MujocoSimulator:
+    simulator = "mujoco"
+    state_layout = MUJOCO_SIGNATURE
+
+    def __init__(self, env: gym.Env, fields: tuple[str, ...]) -> None:
+        import mujoco
+
+        self._mujoco = mujoco
+        self.env = env
+        self.model, self.data = env.model, env.data
+        self.simulator_version = mujoco.__version__
+        self.signature = int(getattr(mujoco.mjtState, MUJOCO_SIGNATURE))
+        self.state_size = int(mujoco.mj_stateSize(self.model, self.signature))
+        self.derived_fields = fields
+        # Flat views into MjData's memory, made once: attribute access costs more than a copy.
+        self._views = [getattr(self.data, name).reshape(-1) for name in fields]
+        bounds = np.cumsum([0] + [v.size for v in self._views])
+        self._slices = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+        self.derived_size = int(bounds[-1])
+        self._no_derived = np.empty(0)
+        self._span, self._index = self._gather_index()
+
+    def _gather_index(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """One float64 view over MjData's buffer and the positions of the derived fields in it.
+
+        All these fields live in MjData's single buffer, so one fancy-indexed read (or write)
+        replaces one copy per field: 1.3 µs instead of 2.7 (capture) and 3.4 (restore) on
+        Humanoid. If the fields do not sit in one 8-byte-aligned stretch of at most
+        ``nbuffer`` bytes, we keep the per-field copies.
+        """
+        views = [v for v in self._views if v.size]  # an empty field may point anywhere
+        if not views:
+            return None, None
+        starts = [v.__array_interface__["data"][0] for v in views]
+        low = min(starts)
+        high = max(start + v.nbytes for start, v in zip(starts, views))
+        if high - low > self.data.nbuffer or any((start - low) % 8 for start in starts):
+            return None, None
+        span = np.ctypeslib.as_array((ctypes.c_double * ((high - low) // 8)).from_address(low))
+        index = np.concatenate(
+            [np.arange((s - low) // 8, (s - low) // 8 + v.size) for s, v in zip(starts, views)]
+        )
+        if not np.array_equal(span[index], np.concatenate(self._views), equal_nan=True):
+            return None, None
+        return span, index
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        state = np.empty(self.state_size)
+        self._mujoco.mj_getState(self.model, self.data, state, self.signature)
+        if self._span is not None:
+            return state, self._span[self._index]
+        return state, np.concatenate(self._views) if self._views else self._no_derived
+
+    def set_state(self, state: np.ndarray, derived: np.ndarray) -> None:
+        self._mujoco.mj_setState(self.model, self.data, state, self.signature)
+        if self._span is not None:
+            self._span[self._index] = derived
+        else:
+            for view, part in zip(self._views, self._slices):
+                view[:] = derived[part]
+
+    def observation(self) -> Any:
+        return self.env._get_obs()
+
+
+@dataclass(frozen=True)
+class _ClassicSpec:
+    size: int  # length of env.state
+    scalars: tuple[tuple[str, type], ...]  # scalar attributes that may be None
+    observe: Callable[[Any], Any]
+
+
+def _classic_specs() -> dict[type, _ClassicSpec]:
+    from gymnasium.envs.classic_control import (
+        AcrobotEnv,
+        CartPoleEnv,
+        Continuous_MountainCarEnv,
+        MountainCarEnv,
+        PendulumEnv,
+    )
+
+    as_float32 = lambda env: np.array(env.state, dtype=np.float32)  # noqa: E731
+    return {
+        CartPoleEnv: _ClassicSpec(4, (("steps_beyond_terminated", int),), as_float32),
+        PendulumEnv: _ClassicSpec(2, (("last_u", float),), lambda env: env._get_obs()),
+        MountainCarEnv: _ClassicSpec(2, (), as_float32),
+        Continuous_MountainCarEnv: _ClassicSpec(2, (), as_float32),
+        AcrobotEnv: _ClassicSpec(4, (), lambda env: env._get_ob()),
+    }
+
+
+class _ClassicSimulator:
+    """Classic-control envs: ``env.state`` (float32 or float64) plus a few scalars."""
+
+    simulator = "classic_control"
+    state_layout = "state+dtype+scalars"
+    derived_fields: tuple[str, ...] = ()
+    derived_size = 0
+
+    def __init__(self, env: gym.Env, spec: _ClassicSpec) -> None:
+        self.env, self.spec = env, spec
+        self.state_size = spec.size + 1 + 2 * len(spec.scalars)
+        self.simulator_version = gym.__version__
+        self._no_derived = np.empty(0)
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        values = np.asarray(self.env.state)
+        # The envs switch between float32 and float64 state (Acrobot's reset gives float32,
+        # its step float64); the dtype changes the arithmetic, so it is part of the state.
+        dtype_code = 1.0 if values.dtype == np.float32 else 0.0
+        scalars = []
+        for name, _ in self.spec.scalars:  # each as (is set, value): None must stay None
+            value = getattr(self.env, name)
+            scalars += [0.0, 0.0] if value is None else [1.0, float(value)]
+        return np.array([*values.astype(np.float64), dtype_code, *scalars]), self._no_derived
+
+    def set_state(self, state: np.ndarray, derived: np.ndarray) -> None:
+        n = self.spec.size
+        self.env.state = np.array(state[:n], dtype=np.float32 if state[n] == 1.0 else np.float64)
+        for k, (name, kind) in enumerate(self.spec.scalars):
+            is_set, value = state[n + 1 + 2 * k], state[n + 2 + 2 * k]
+            setattr(self.env, name, kind(value) if is_set else None)
+
+    def observation(self) -> Any:
+        return self.spec.observe(self.env)
+
+
+class _ProtocolSimulator:
+    """An env that implements :class:`SupportsSnapshot` itself."""
+
+    simulator = "protocol"
+    state_layout = "get_snapshot_state"
+    state_size = None
+    derived_fields: tuple[str, ...] = ()
+    derived_size = 0
+    simulator_version = ""
+
+    def __init__(self, env: SupportsSnapshot) -> None:
+        self.env = env
+        self._no_derived = np.empty(0)
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        state = np.array(self.env.get_snapshot_state(), dtype=np.float64).reshape(-1)
+        return state, self._no_derived
+
+    def set_state(self, state: np.ndarray, derived: np.ndarray) -> None:
+        self.env.set_snapshot_state(state.copy())
+
+    def observation(self) -> Any:
+        return self.env.get_snapshot_observation()
+
+
+def _is_mujoco(env: gym.Env) -> bool:
+    data = getattr(env, "data", None)
+    return type(data).__name__ == "MjData" and type(data).__module__.startswith("mujoco")
+
+
+def _make_simulator(env: gym.Env, name: str):
+    if isinstance(env, SupportsSnapshot):
+        return _ProtocolSimulator(env)
+    if _is_mujoco(env):
+        cls = type(env)
+        fields = getattr(env, "snapshot_derived_fields", None)
+        if fields is None:
+            fields = _KNOWN_DERIVED.get(f"{cls.__module__}.{cls.__qualname__}")
+        if fields is None:
+            fields = tuple(f for f in DEFAULT_MUJOCO_DERIVED if hasattr(env.data, f))
+        return _MujocoSimulator(env, tuple(fields))
+    spec = _classic_specs().get(type(env))
+    if spec is not None:
+        return _ClassicSimulator(env, spec)
+    cls = type(env)
+    raise UnsupportedEnvError(
+        f"snapshotrl cannot snapshot {name} ({cls.__module__}.{cls.__qualname__}) exactly: it is "
+        "neither a MuJoCo env (gymnasium.envs.mujoco) nor one with a built-in adapter (CartPole, "
+        "Pendulum, MountainCar, MountainCarContinuous, Acrobot). To add support, give the env "
+        "class get_snapshot_state(), set_snapshot_state(state) and get_snapshot_observation() "
+        "methods (see snapshotrl.SupportsSnapshot). snapshotrl never falls back to an "
+        "approximate copy such as copy.deepcopy(env)."
+    )
+
+
+# --------------------------------------------------------------------------------------
+# The whole stack: simulator + wrappers, resolved once per env object.
+
+
+def register_stateless_wrapper(wrapper_type: type[gym.Wrapper]) -> type[gym.Wrapper]:
+    """Declare that ``wrapper_type`` keeps no state between steps, so snapshots may pass it.
+
+    If it is an ``ObservationWrapper``, its ``observation()`` must be a pure function: it is
+    applied to the env's observation when a snapshot is captured. Usable as a decorator.
+    """
+    if not (isinstance(wrapper_type, type) and issubclass(wrapper_type, gym.Wrapper)):
+        raise TypeError(f"expected a gymnasium.Wrapper subclass, got {wrapper_type!r}")
+    _STATELESS_WRAPPERS.add(wrapper_type)
+    return wrapper_type
+
+
+class _EnvAdapter:
+    def __init__(self, env: gym.Env) -> None:
+        if isinstance(env, gym.vector.VectorEnv):
+            raise UnsupportedEnvError(
+                f"capture/restore take a single env, got the vector env {type(env).__name__}; "
+                "snapshot its sub-envs (e.g. SyncVectorEnv.envs[i]) one by one."
+            )
+        if not isinstance(env, gym.Env):
+            raise TypeError(f"expected a gymnasium.Env, got {type(env).__name__}")
+        self.name = _env_name(env)
+        self.time_limit: TimeLimit | None = None
+        self.episode_stats: RecordEpisodeStatistics | None = None
+        self.order_enforcing: list[OrderEnforcing] = []
+        self.env_checkers: list[PassiveEnvChecker] = []
+        observation_wrappers: list[gym.ObservationWrapper] = []
+        layer = env
+        while isinstance(layer, gym.Wrapper):
+            kind = type(layer)
+            if kind is TimeLimit or kind is RecordEpisodeStatistics:
+                attr = "time_limit" if kind is TimeLimit else "episode_stats"
+                if getattr(self, attr) is not None:
+                    raise UnsupportedEnvError(f"{self.name}: the stack holds {kind.__name__} twice")
+                setattr(self, attr, layer)
+            elif kind is OrderEnforcing:
+                self.order_enforcing.append(layer)
+            elif kind is PassiveEnvChecker:
+                self.env_checkers.append(layer)
+            elif kind in _STATELESS_WRAPPERS:
+                if isinstance(layer, gym.ObservationWrapper):
+                    observation_wrappers.insert(0, layer)  # applied inner to outer
+            else:
+                raise UnsupportedEnvError(
+                    f"{self.name}: snapshotrl cannot tell what state the wrapper "
+                    f"{kind.__module__}.{kind.__qualname__} keeps, so a snapshot could not "
+                    "restore it exactly. If it keeps none, declare it with "
+                    "snapshotrl.register_stateless_wrapper(" + kind.__name__ + "); otherwise "
+                    "take snapshots of the env inside it (wrapper.env)."
+                )
+            layer = layer.env
+        self.unwrapped = layer
+        self.observation_wrappers = observation_wrappers
+        self.simulator = _make_simulator(layer, self.name)
+        self.fingerprint = _make_fingerprint(env, self)
+        self.verified: EnvFingerprint | None = None  # last fingerprint found equal to ours
+        self._rng: GeneratorState | None = None
+
+    def __reduce__(self):
+        # A copied or pickled env rebuilds its adapter on first use: this one points into the
+        # original's memory (MjData views, RNG bytes).
+        return (type(None), ())
+
+    def rng(self) -> GeneratorState:
+        rng = self._rng
+        # reset(seed=...) replaces the generator object; `np_random` makes one if there is none.
+        if rng is None or rng.generator is not self.unwrapped._np_random:
+            rng = self._rng = GeneratorState(self.unwrapped.np_random, self.name)
+        return rng
+
+    def observation(self) -> Any:
+        obs = self.simulator.observation()
+        for wrapper in self.observation_wrappers:
+            obs = wrapper.observation(obs)
+        return obs
+
+    def check(self, fp: EnvFingerprint) -> None:
+        differences = fp.differences(self.fingerprint)
+        if differences:
+            raise SnapshotMismatchError(
+                f"this snapshot of {fp.env_id} cannot be restored into {self.name}:\n  "
+                + "\n  ".join(differences)
+            )
+        self.verified = fp
+
+
+_ATTRIBUTE = "_snapshotrl_adapter"
+
+
+def _adapter(env: gym.Env) -> _EnvAdapter:
+    # Kept in the env's own __dict__ (not looked up through the wrapper chain), so it lives
+    # and dies with the env; a global table would keep every env alive through its adapter.
+    adapter = env.__dict__.get(_ATTRIBUTE)
+    if adapter is None:
+        adapter = _EnvAdapter(env)
+        setattr(env, _ATTRIBUTE, adapter)
+    return adapter
+
+
+def _env_name(env: gym.Env) -> str:
+    spec = getattr(env.unwrapped, "spec", None)
+    if spec is not None:
+        return spec.id
+    cls = type(env.unwrapped)
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return repr(value)
+
+
+def _constructor_kwargs(env: gym.Env) -> dict[str, Any]:
+    """The kwargs the env was built with, defaults filled in, rendering options left out."""
+    spec = getattr(env, "spec", None)
+    if spec is not None and spec.kwargs is not None:
+        given = dict(spec.kwargs)
+    else:
+        given = dict(getattr(env, "_ezpickle_kwargs", None) or {})
+    try:
+        bound = inspect.signature(type(env).__init__).bind_partial(None, **given)
+    except (TypeError, ValueError):
+        return {k: v for k, v in given.items() if k not in _RENDER_KWARGS}
+    bound.apply_defaults()
+    resolved: dict[str, Any] = {}
+    for name, value in list(bound.arguments.items())[1:]:  # [0] is self
+        kind = bound.signature.parameters[name].kind
+        if kind is inspect.Parameter.VAR_KEYWORD:
+            resolved.update(value)
+        elif kind is not inspect.Parameter.VAR_POSITIONAL:
+            resolved[name] = value
+    return {k: v for k, v in resolved.items() if k not in _RENDER_KWARGS}
+
+
+def _make_fingerprint(env: gym.Env, adapter: _EnvAdapter) -> EnvFingerprint:
+    simulator = adapter.simulator
+    space = env.observation_space
+    kwargs = json.loads(json.dumps(_constructor_kwargs(adapter.unwrapped), default=_jsonable))
+    return EnvFingerprint(
+        env_id=adapter.name,
+        env_kwargs=json.dumps(kwargs, sort_keys=True),
+        max_episode_steps=None if adapter.time_limit is None else adapter.time_limit._max_episode_steps,
+        simulator=simulator.simulator,
+        state_layout=simulator.state_layout,
+        state_size=simulator.state_size,
+        derived_fields=simulator.derived_fields,
+        derived_size=simulator.derived_size,
+        observation_shape=tuple(space.shape or ()),
+        observation_dtype=str(np.dtype(space.dtype)) if space.dtype is not None else "object",
+        observation_wrappers=tuple(type(w).__name__ for w in adapter.observation_wrappers),
+        simulator_version=simulator.simulator_version,
+        machine=platform.machine(),
+    )
+
+
+def fingerprint(env: gym.Env) -> EnvFingerprint:
+    """The :class:`EnvFingerprint` of ``env``: what a snapshot restored into it must match."""
+    return _adapter(env).fingerprint
+
+
+# --------------------------------------------------------------------------------------
+# The public pair.
+
+
+def capture(env: gym.Env, *, observation: Any = None) -> Snapshot:
+    """Record everything ``env`` needs to continue exactly from its current state.
+
+    Args:
+        env: a single env, e.g. what ``gym.make`` returns (the whole wrapper stack). It must
+            have been reset.
+        observation: the observation ``env`` last returned, if the caller has it at hand. It
+            saves recomputing it (about 10 µs on Hopper); it is not checked, so pass exactly
+            what ``reset``/``step`` returned or nothing.
+    """
+    adapter = _adapter(env)
+    for wrapper in adapter.order_enforcing:
+        if not wrapper._has_reset:
+            raise SnapshotError(f"{adapter.name}: reset the env before capturing a snapshot")
+    state, derived = adapter.simulator.get_state()
+    obs = adapter.observation() if observation is None else observation
+    stats = adapter.episode_stats
+    time_limit = adapter.time_limit
+    return Snapshot(  # positional: measurably cheaper than keywords on this hot path
+        adapter.fingerprint,
+        state,
+        derived,
+        np.array(obs),  # a copy: envs may reuse their buffers
+        -1 if time_limit is None else int(time_limit._elapsed_steps or 0),
+        adapter.rng().get(),
+        math.nan if stats is None else float(stats.episode_returns),
+        -1 if stats is None else int(stats.episode_lengths),
+    )
+
+
+def restore(env: gym.Env, snap: Snapshot, *, restore_rng: bool = True) -> tuple[Any, dict]:
+    """Put ``env`` into the state ``snap`` was captured in and return its observation.
+
+    ``env`` may be fresh (never reset) or mid-episode; afterwards it steps exactly as the
+    captured env would have. ``restore_rng=False`` keeps ``env``'s own ``np_random``, so its
+    later resets differ from the captured env's (useful when many episodes start from one
+    snapshot). ``RecordEpisodeStatistics`` takes the snapshot's running return and length, or
+    starts from zero if the captured env had none; its clock starts at the restore.
+
+    Raises:
+        SnapshotMismatchError: ``env`` differs from the captured env (id, kwargs, time limit,
+            state size, MuJoCo version, ...); the message lists every difference.
+    """
+    adapter = _adapter(env)
+    if snap.fingerprint is not adapter.verified:
+        adapter.check(snap.fingerprint)
+    adapter.simulator.set_state(snap.state, snap.derived)
+    if adapter.time_limit is not None:
+        adapter.time_limit._elapsed_steps = snap.elapsed_steps
+    for wrapper in adapter.order_enforcing:
+        wrapper._has_reset = True
+    stats = adapter.episode_stats
+    if stats is not None:
+        tracked = snap.episode_length >= 0
+        stats.episode_returns = snap.episode_return if tracked else 0.0
+        stats.episode_lengths = snap.episode_length if tracked else 0
+        stats.episode_start_time = time.perf_counter()
+    if restore_rng:
+        adapter.rng().set(snap.rng_state)
+    obs, info = snap.observation.copy(), {}
+    for checker in adapter.env_checkers:
+        if not checker.checked_step:  # its first step compares against what reset returned
+            checker._previous_data = (obs, info)
+    return obs, info

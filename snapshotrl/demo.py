@@ -85,12 +85,14 @@ def run_demo(env_id: str = "Hopper-v4", episodes: int = 10, every: int = 10, see
     action = policy(obs)
     snap = capture(env)
     step_s = time_per_call(lambda: (env.step(action), restore(env, snap)), repeats=500)
-    capture_s = time_per_call(lambda: capture(env))
+    capture_s = time_per_call(lambda: capture(env, observation=obs))
+    recompute_s = time_per_call(lambda: capture(env))
     restore_s = time_per_call(lambda: restore(env, snap))
     step_s -= restore_s  # the step loop restored after each step, to stay in one state
     share = 100 * (capture_s + restore_s) / step_s
     print(f"  cost: capture {capture_s * 1e6:.1f} µs + restore {restore_s * 1e6:.1f} µs = "
-          f"{share:.1f}% of one env.step ({step_s * 1e6:.0f} µs)")  # fmt: skip
+          f"{share:.1f}% of one env.step ({step_s * 1e6:.0f} µs); capture without the "
+          f"observation at hand {recompute_s * 1e6:.1f} µs")  # fmt: skip
     env.close()
     fresh.close()
     return report.exact

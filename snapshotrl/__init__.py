@@ -1,10 +1,10 @@
 """snapshotrl: students that start their episodes from exact snapshots of a teacher's states.
 
-The core (this package's top level) needs only numpy, gymnasium and mujoco:
+The core (this package's top level) needs only numpy, gymnasium and mujoco (no torch):
 
 >>> import snapshotrl
 >>> sorted(n for n in snapshotrl.__all__ if n[0].islower())
-['capture', 'collect', 'fingerprint', 'register_stateless_wrapper', 'restore', 'verify']
+['capture', 'collect', 'fingerprint', 'make_vector_env', 'register_stateless_wrapper', 'restore', 'verify']
 """
 
 __version__ = "0.1.0"
@@ -20,13 +20,16 @@ from .snapshot import (
     restore,
 )
 from .dataset import ReplayReport, SnapshotDataset, collect, verify  # noqa: E402 (needs __version__)
+from .wrappers import EpisodeStart, SnapshotReset, make_vector_env  # noqa: E402
 
 __all__ = [
     "DatasetFileError",
     "EnvFingerprint",
+    "EpisodeStart",
     "ReplayReport",
     "Snapshot",
     "SnapshotDataset",
+    "SnapshotReset",
     "SnapshotError",
     "SnapshotMismatchError",
     "SupportsSnapshot",
@@ -35,6 +38,7 @@ __all__ = [
     "capture",
     "collect",
     "fingerprint",
+    "make_vector_env",
     "register_stateless_wrapper",
     "restore",
     "verify",

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import struct
+import sys
 
 import numpy as np
 
@@ -47,6 +48,41 @@ def _decode(data: bytes) -> dict:
     }
 
 
+def _views(bit_generator: np.random.PCG64):
+    address = bit_generator.ctypes.state_address  # struct {pcg64_random_t *; int; uint32}
+    pcg_address = ctypes.c_void_p.from_address(address).value  # struct {u128 state, inc}
+    words = (ctypes.c_uint64 * 4).from_address(pcg_address)
+    flags = (ctypes.c_uint64 * 1).from_address(address + 8)
+    return words, flags
+
+
+_LAYOUT_KNOWN: bool | None = None
+
+
+def _layout_is_known() -> bool:
+    """Whether numpy's PCG64 struct is laid out as assumed, checked once on a throwaway one.
+
+    Only on 64-bit little-endian builds, and with the flags made non-zero first (a 32-bit
+    draw), so that a matching read is not a coincidence of zeros. Writing is checked too.
+    """
+    global _LAYOUT_KNOWN
+    if _LAYOUT_KNOWN is None:
+        _LAYOUT_KNOWN = False
+        if ctypes.sizeof(ctypes.c_void_p) == 8 and sys.byteorder == "little":
+            try:
+                probe = np.random.PCG64(20261214)
+                np.random.Generator(probe).integers(0, 2**32, dtype=np.uint32)  # sets has_uint32
+                words, flags = _views(probe)
+                read_ok = bytes(words) + bytes(flags) == _encode(probe.state)
+                other = np.random.PCG64(7)
+                other_words, other_flags = _views(other)
+                other_words[:], other_flags[0] = list(words), flags[0]
+                _LAYOUT_KNOWN = read_ok and other.state == probe.state
+            except (AttributeError, TypeError, ValueError):  # pragma: no cover - exotic builds
+                pass
+    return _LAYOUT_KNOWN
+
+
 class GeneratorState:
     """Get/set the state of one ``np.random.Generator`` as 40 bytes."""
 
@@ -62,15 +98,12 @@ class GeneratorState:
         self.generator = generator
         self._bit_generator = bit_generator
         self._words = self._flags = None
-        try:
-            address = bit_generator.ctypes.state_address  # struct {pcg64_random_t *; int; uint32}
-            pcg_address = ctypes.c_void_p.from_address(address).value  # struct {u128 state, inc}
-            words = (ctypes.c_uint64 * 4).from_address(pcg_address)
-            flags = (ctypes.c_uint64 * 1).from_address(address + 8)
-            if bytes(words) + bytes(flags) == _encode(bit_generator.state):
-                self._words, self._flags = words, flags
-        except (AttributeError, TypeError, ValueError):  # pragma: no cover - exotic numpy builds
-            pass
+        if _layout_is_known():
+            self._words, self._flags = _views(bit_generator)
+
+    @property
+    def fast(self) -> bool:
+        return self._words is not None
 
     def get(self) -> bytes:
         if self._words is not None:

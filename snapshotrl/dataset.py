@@ -247,10 +247,12 @@ class SnapshotDataset:
                 )
             fingerprint = EnvFingerprint.from_dict(header["fingerprint"])
             metadata = header["metadata"]
+            if not isinstance(metadata, dict):
+                raise TypeError("metadata is not a JSON object")
         except DatasetFileError:
             raise
-        except (ValueError, KeyError, TypeError, AttributeError) as error:
-            raise DatasetFileError(f"its header is damaged ({error})") from None
+        except (ValueError, KeyError, TypeError, AttributeError, RecursionError) as error:
+            raise DatasetFileError(f"its header is damaged ({type(error).__name__}: {error})") from None
         values = contents.pop("values", None)
         arrays = _validated(contents, fingerprint, values)
         return cls(fingerprint, arrays, values, metadata)
@@ -283,6 +285,8 @@ def _validated(
             want = f"({rows}, {', '.join(map(str, shape))})" if shape is not None else f"({rows}, ...)"
             raise DatasetFileError(f"'{name}' has shape {array.shape}, expected {want}")
         arrays[name] = array
+    if n == 0:
+        raise DatasetFileError("it holds no snapshots")
     if fp.state_size is None and arrays["states"].ndim != 2:
         raise DatasetFileError(f"'states' has shape {arrays['states'].shape}, expected 2-D")
     if values is not None and (values.dtype != np.float64 or values.shape != (n,)):
@@ -387,6 +391,9 @@ def collect(
                 rows["step_index"].append(step)
                 rows["return_so_far"].append(episode_return)
             obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            if not math.isfinite(float(reward)):
+                raise ValueError(f"episode {episode}, step {step}: the env returned the reward "
+                                 f"{reward}; returns must be finite")  # fmt: skip
             episode_return += float(reward)
             step += 1
             if terminated or truncated:
@@ -510,11 +517,13 @@ def _compare(want: Snapshot, got: Snapshot, total: float, want_total: float, tak
     if taken != target:
         return [f"{where}: the episode ended after {taken} steps, before the next snapshot"]
     problems = []
-    for name in ("observation", "state", "derived", "rng_state"):
+    for name in ("observation", "state", "derived"):
         a, b = getattr(want, name), getattr(got, name)
-        if not np.array_equal(a, b):
-            diff = np.max(np.abs(a.astype(np.float64) - b.astype(np.float64)))
+        if a.shape != b.shape or a.tobytes() != b.tobytes():
+            diff = np.max(np.abs(a.astype(np.float64) - b.astype(np.float64)), initial=0.0)
             problems.append(f"{where}: {name} differs {taken} steps later (max |diff| {diff:.3g})")
+    if want.rng_state != got.rng_state:
+        problems.append(f"{where}: the env's RNG state differs {taken} steps later")
     if want.elapsed_steps != got.elapsed_steps:
         problems.append(f"{where}: elapsed steps {got.elapsed_steps}, expected {want.elapsed_steps}")
     if total != want_total:

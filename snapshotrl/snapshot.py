@@ -62,9 +62,6 @@ from gymnasium.wrappers import (
     RescaleObservation,
     ReshapeObservation,
     TimeLimit,
-    TransformAction,
-    TransformObservation,
-    TransformReward,
 )
 
 from ._rng import GeneratorState
@@ -84,18 +81,17 @@ MUJOCO_SIGNATURE = "mjSTATE_INTEGRATION"
 
 # Wrappers that keep no state between steps (pure functions of their input), so a snapshot
 # need not record anything for them. Exact types only: a subclass may add state.
+# (TransformObservation/Action/Reward are left out: they wrap arbitrary functions, which may
+# keep state. Declare yours with register_stateless_wrapper if they do not.)
 _STATELESS_WRAPPERS: set[type] = {
     ClipAction,
     RescaleAction,
-    TransformAction,
     ClipReward,
-    TransformReward,
     DtypeObservation,
     FilterObservation,
     FlattenObservation,
     RescaleObservation,
     ReshapeObservation,
-    TransformObservation,
 }
 
 # Constructor arguments that only change rendering, never the dynamics.
@@ -188,7 +184,7 @@ class EnvFingerprint:
     derived_size: int
     observation_shape: tuple[int, ...]
     observation_dtype: str
-    observation_wrappers: tuple[str, ...]  # the wrappers that transform the stored observation
+    wrappers: tuple[str, ...]  # the stateless wrappers in the stack, with their settings
     simulator_version: str  # MuJoCo version (gymnasium's for classic control)
     machine: str  # CPU architecture: floating point results are exact only on the same one
 
@@ -202,8 +198,17 @@ class EnvFingerprint:
         if missing:
             raise ValueError(f"fingerprint lacks {sorted(missing)}")
         values = {k: data[k] for k in names}
-        for key in ("derived_fields", "observation_shape", "observation_wrappers"):
+        for key in ("derived_fields", "observation_shape", "wrappers"):
+            if not isinstance(values[key], (list, tuple)):
+                raise ValueError(f"fingerprint field {key} is not a list")
             values[key] = tuple(values[key])
+        for key, kinds in _FIELD_TYPES.items():
+            if not isinstance(values[key], kinds) or isinstance(values[key], bool):
+                raise ValueError(f"fingerprint field {key} has the wrong type")
+        kwargs = json.loads(values["env_kwargs"])
+        if not isinstance(kwargs, dict):
+            raise ValueError("fingerprint field env_kwargs is not a JSON object")
+        np.dtype(values["observation_dtype"])  # raises TypeError for an unknown dtype
         return cls(**values)
 
     def differences(self, env: EnvFingerprint) -> list[str]:
@@ -224,6 +229,19 @@ class EnvFingerprint:
             lines.append(f"{label}: {mine!r} in the snapshot, {theirs!r} in the env")
         return lines
 
+
+_FIELD_TYPES: dict[str, tuple[type, ...]] = {
+    "env_id": (str,),
+    "env_kwargs": (str,),
+    "max_episode_steps": (int, type(None)),
+    "simulator": (str,),
+    "state_layout": (str,),
+    "state_size": (int, type(None)),
+    "derived_size": (int,),
+    "observation_dtype": (str,),
+    "simulator_version": (str,),
+    "machine": (str,),
+}
 
 _FIELD_LABELS = {
     "env_id": "env id",
@@ -337,6 +355,10 @@ class _MujocoSimulator:
     def observation(self) -> Any:
         return self.env._get_obs()
 
+    def is_current(self) -> bool:
+        """False once the env has swapped its MjModel or MjData (e.g. domain randomisation)."""
+        return self.env.data is self.data and self.env.model is self.model
+
 
 @dataclass(frozen=True)
 class _ClassicSpec:
@@ -366,6 +388,9 @@ def _classic_specs() -> dict[type, _ClassicSpec]:
 
 class _ClassicSimulator:
     """Classic-control envs: ``env.state`` (float32 or float64) plus a few scalars."""
+
+    def is_current(self) -> bool:
+        return True
 
     simulator = "classic_control"
     state_layout = "state+dtype+scalars"
@@ -403,6 +428,9 @@ class _ClassicSimulator:
 class _ProtocolSimulator:
     """An env that implements :class:`SupportsSnapshot` itself."""
 
+    def is_current(self) -> bool:
+        return True
+
     simulator = "protocol"
     state_layout = "get_snapshot_state"
     state_size = None
@@ -430,12 +458,31 @@ def _is_mujoco(env: gym.Env) -> bool:
     return type(data).__name__ == "MjData" and type(data).__module__.startswith("mujoco")
 
 
+def _is_stock_mujoco(cls: type) -> bool:
+    """One of gymnasium's own MuJoCo env classes, not a subclass: all its state is in MjData."""
+    return cls.__module__.startswith("gymnasium.envs.mujoco.") and cls.__module__.endswith(
+        ("_v4", "_v5")
+    )
+
+
 def _make_simulator(env: gym.Env, name: str):
     if isinstance(env, SupportsSnapshot):
         return _ProtocolSimulator(env)
     if _is_mujoco(env):
         cls = type(env)
+        # An env class outside gymnasium may keep episode state in Python attributes (a goal,
+        # a counter) that MjData does not hold: it must say that it does not, by naming the
+        # derived arrays it reads, or we would restore it silently wrong.
         fields = getattr(env, "snapshot_derived_fields", None)
+        if fields is None and not _is_stock_mujoco(cls):
+            raise UnsupportedEnvError(
+                f"{name} ({cls.__module__}.{cls.__qualname__}) is a MuJoCo env that snapshotrl "
+                "does not know: it may keep episode state outside MjData. If it keeps none, set "
+                "the class attribute snapshot_derived_fields to the MjData arrays it reads "
+                "before stepping (e.g. ('xpos',), or snapshotrl.snapshot.DEFAULT_MUJOCO_DERIVED "
+                "to be safe); otherwise implement get_snapshot_state(), set_snapshot_state(state) "
+                "and get_snapshot_observation() (see snapshotrl.SupportsSnapshot)."
+            )
         if fields is None:
             fields = _KNOWN_DERIVED.get(f"{cls.__module__}.{cls.__qualname__}")
         if fields is None:
@@ -485,6 +532,7 @@ class _EnvAdapter:
         self.episode_stats: RecordEpisodeStatistics | None = None
         self.order_enforcing: list[OrderEnforcing] = []
         self.env_checkers: list[PassiveEnvChecker] = []
+        self.stateless: list[gym.Wrapper] = []  # outer to inner
         observation_wrappers: list[gym.ObservationWrapper] = []
         layer = env
         while isinstance(layer, gym.Wrapper):
@@ -499,6 +547,7 @@ class _EnvAdapter:
             elif kind is PassiveEnvChecker:
                 self.env_checkers.append(layer)
             elif kind in _STATELESS_WRAPPERS:
+                self.stateless.append(layer)
                 if isinstance(layer, gym.ObservationWrapper):
                     observation_wrappers.insert(0, layer)  # applied inner to outer
             else:
@@ -552,7 +601,7 @@ def _adapter(env: gym.Env) -> _EnvAdapter:
     # Kept in the env's own __dict__ (not looked up through the wrapper chain), so it lives
     # and dies with the env; a global table would keep every env alive through its adapter.
     adapter = env.__dict__.get(_ATTRIBUTE)
-    if adapter is None:
+    if adapter is None or not adapter.simulator.is_current():
         adapter = _EnvAdapter(env)
         setattr(env, _ATTRIBUTE, adapter)
     return adapter
@@ -572,6 +621,16 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, np.generic):
         return value.item()
     return repr(value)
+
+
+def _describe_wrapper(wrapper: gym.Wrapper) -> str:
+    """``Name({settings})``: a wrapper's type and constructor arguments, as they change results."""
+    kwargs = dict(getattr(wrapper, "_saved_kwargs", None) or {})
+    kwargs.pop("env", None)
+    for key, value in kwargs.items():
+        if callable(value):  # a function's repr holds its address: compare by name instead
+            kwargs[key] = f"{getattr(value, '__module__', '')}.{getattr(value, '__qualname__', repr(value))}"
+    return f"{type(wrapper).__name__}({json.dumps(kwargs, sort_keys=True, default=_jsonable)})"
 
 
 def _constructor_kwargs(env: gym.Env) -> dict[str, Any]:
@@ -611,7 +670,7 @@ def _make_fingerprint(env: gym.Env, adapter: _EnvAdapter) -> EnvFingerprint:
         derived_size=simulator.derived_size,
         observation_shape=tuple(space.shape or ()),
         observation_dtype=str(np.dtype(space.dtype)) if space.dtype is not None else "object",
-        observation_wrappers=tuple(type(w).__name__ for w in adapter.observation_wrappers),
+        wrappers=tuple(_describe_wrapper(w) for w in adapter.stateless),
         simulator_version=simulator.simulator_version,
         machine=platform.machine(),
     )
@@ -656,14 +715,17 @@ def capture(env: gym.Env, *, observation: Any = None) -> Snapshot:
     )
 
 
-def restore(env: gym.Env, snap: Snapshot, *, restore_rng: bool = True) -> tuple[Any, dict]:
+def restore(
+    env: gym.Env, snap: Snapshot, *, restore_rng: bool = True, restore_statistics: bool = True
+) -> tuple[Any, dict]:
     """Put ``env`` into the state ``snap`` was captured in and return its observation.
 
     ``env`` may be fresh (never reset) or mid-episode; afterwards it steps exactly as the
     captured env would have. ``restore_rng=False`` keeps ``env``'s own ``np_random``, so its
     later resets differ from the captured env's (useful when many episodes start from one
-    snapshot). ``RecordEpisodeStatistics`` takes the snapshot's running return and length, or
-    starts from zero if the captured env had none; its clock starts at the restore.
+    snapshot). ``RecordEpisodeStatistics`` takes the snapshot's running return and length (or
+    starts from zero if the captured env had none, or with ``restore_statistics=False``); its
+    clock starts at the restore.
 
     Raises:
         SnapshotMismatchError: ``env`` differs from the captured env (id, kwargs, time limit,
@@ -679,7 +741,7 @@ def restore(env: gym.Env, snap: Snapshot, *, restore_rng: bool = True) -> tuple[
         wrapper._has_reset = True
     stats = adapter.episode_stats
     if stats is not None:
-        tracked = snap.episode_length >= 0
+        tracked = restore_statistics and snap.episode_length >= 0
         stats.episode_returns = snap.episode_return if tracked else 0.0
         stats.episode_lengths = snap.episode_length if tracked else 0
         stats.episode_start_time = time.perf_counter()

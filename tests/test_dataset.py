@@ -152,6 +152,27 @@ def test_an_unstable_simulation_is_refused():
         snapshotrl.collect(env, lambda obs: np.ones(1), episodes=1, every=1)
 
 
+def test_non_finite_rewards_are_refused_at_collection():
+    env = gym.wrappers.TransformReward(gym.make("Pendulum-v1"), lambda r: float("nan"))
+    snapshotrl.register_stateless_wrapper(gym.wrappers.TransformReward)
+    try:
+        with pytest.raises(ValueError, match="reward nan; returns must be finite"):
+            snapshotrl.collect(env, lambda obs: np.zeros(1), episodes=1)
+    finally:
+        from snapshotrl.snapshot import _STATELESS_WRAPPERS
+
+        _STATELESS_WRAPPERS.discard(gym.wrappers.TransformReward)
+
+
+def test_verify_reports_a_wrong_rng_state(hopper_dataset):
+    ds, policy = hopper_dataset
+    rng = ds._arrays["rng_states"].copy()
+    rng[1, 0] ^= 1
+    tampered = snapshotrl.SnapshotDataset(ds.fingerprint, {**ds._arrays, "rng_states": rng}, ds.values, ds.metadata)
+    report = snapshotrl.verify(tampered, gym.make("Hopper-v4"), policy, indices=[0])
+    assert report.mismatches == ["snapshot 0 (episode 0, step 0): the env's RNG state differs 10 steps later"]
+
+
 def test_unsupported_env_fails_before_rolling_out():
     calls = []
     with pytest.raises(snapshotrl.UnsupportedEnvError):
@@ -207,7 +228,8 @@ def _write(path, data: bytes):
 @pytest.mark.parametrize(
     "damage",
     ["truncated", "flipped", "empty", "text", "foreign_npz", "pickle_npz", "bad_header", "wrong_shape",
-     "newer_format", "missing_entry"],
+     "newer_format", "missing_entry", "unknown_dtype", "nested_header", "bad_kwargs", "list_metadata",
+     "no_snapshots"],
 )  # fmt: skip
 def test_bad_files_raise_a_clear_error(tmp_path, hopper_dataset, damage):
     ds, _ = hopper_dataset
@@ -241,6 +263,20 @@ def test_bad_files_raise_a_clear_error(tmp_path, hopper_dataset, damage):
             contents["header"] = np.array(json.dumps(header))
         elif damage == "missing_entry":
             del contents["rng_states"]
+        elif damage == "nested_header":
+            contents["header"] = np.array("[" * 100_000 + "]" * 100_000)
+        elif damage == "no_snapshots":
+            for name in contents:
+                if name not in ("header", "episode_returns", "episode_lengths", "episode_terminated"):
+                    contents[name] = contents[name][:0]
+        else:
+            change = {
+                "unknown_dtype": ("fingerprint", "observation_dtype", "foo"),
+                "bad_kwargs": ("fingerprint", "env_kwargs", "[1, 2]"),
+                "list_metadata": (None, "metadata", [1, 2]),
+            }[damage]
+            (header[change[0]] if change[0] else header)[change[1]] = change[2]
+            contents["header"] = np.array(json.dumps(header))
         np.savez(path, **contents)
     with pytest.raises(snapshotrl.DatasetFileError) as error:
         snapshotrl.SnapshotDataset.load(path)

@@ -135,7 +135,7 @@ def test_rng_dict_fallback_encodes_like_the_fast_path(hopper):
 
     hopper.reset(seed=5)
     fast = GeneratorState(hopper.unwrapped.np_random, "test")
-    assert fast._words is not None, "the fast path should be active on this numpy"
+    assert fast.fast, "the fast path should be active on this numpy"
     state = hopper.unwrapped.np_random.bit_generator.state
     assert fast.get() == _encode(state) and _decode(fast.get()) == state
 
@@ -293,7 +293,8 @@ def test_capture_before_reset_is_refused(hopper):
          "env kwarg terminate_when_unhealthy: True in the snapshot, False in the env"),
         (lambda: gym.make("Hopper-v4", max_episode_steps=500), "time limit"),
         (lambda: gym.make("Walker2d-v4"), "state size: 58 in the snapshot, 91"),
-        (lambda: gym.wrappers.FlattenObservation(gym.make("Hopper-v4")), "observation wrappers"),
+        (lambda: gym.wrappers.FlattenObservation(gym.make("Hopper-v4")), "wrappers: ()"),
+        (lambda: gym.wrappers.RescaleAction(gym.make("Hopper-v4"), -2.0, 2.0), "RescaleAction"),
     ],
 )  # fmt: skip
 def test_restoring_into_a_different_env_says_what_differs(hopper, target, message):
@@ -314,3 +315,59 @@ def test_per_field_copies_are_exact_too(monkeypatch):
     """The fallback used where the one-view gather of derived arrays is not possible."""
     monkeypatch.setattr(snapshot_module._MujocoSimulator, "_gather_index", lambda self: (None, None))
     check_continuation("Humanoid-v5", seed=5, warmup=8)
+
+
+def test_wrapper_settings_are_part_of_the_fingerprint():
+    def make(low):
+        return gym.wrappers.RescaleAction(gym.make("Hopper-v4"), low, 1.0)
+
+    env = make(-1.0)
+    env.reset(seed=0)
+    snap = snapshotrl.capture(env)
+    with pytest.raises(snapshotrl.SnapshotMismatchError, match="RescaleAction"):
+        snapshotrl.restore(make(-0.5), snap)
+    snapshotrl.restore(make(-1.0), snap)
+
+
+def test_mujoco_env_classes_outside_gymnasium_must_opt_in():
+    from gymnasium.envs.mujoco.hopper_v5 import HopperEnv
+
+    class HopperWithGoal(HopperEnv):  # keeps episode state (a goal) that MjData does not hold
+        def reset_model(self):
+            self.goal = self.np_random.uniform(-1, 1)
+            return super().reset_model()
+
+    env = HopperWithGoal()
+    env.reset(seed=0)
+    with pytest.raises(snapshotrl.UnsupportedEnvError, match="HopperWithGoal.*snapshot_derived_fields"):
+        snapshotrl.capture(env)
+
+    class PlainHopper(HopperEnv):
+        snapshot_derived_fields = ()  # the promise: nothing outside MjData
+
+    env = PlainHopper()
+    advance(env, 4, seed=0)
+    snap = snapshotrl.capture(env)
+    actions = random_actions(env, 30, seed=0)
+    reference = rollout(env, actions)
+    target = PlainHopper()
+    snapshotrl.restore(target, snap)
+    assert first_difference(reference, rollout(target, actions)) is None
+
+
+def test_a_replaced_mjdata_is_noticed(hopper):
+    import mujoco
+
+    advance(hopper, 3, seed=0)
+    snapshotrl.capture(hopper)
+    unwrapped = hopper.unwrapped
+    unwrapped.data = mujoco.MjData(unwrapped.model)  # e.g. domain randomisation rebuilding it
+    unwrapped.data.qpos[:] = 0.25
+    assert np.all(snapshotrl.capture(hopper).state[1 : 1 + unwrapped.model.nq] == 0.25)
+
+
+def test_transform_wrappers_are_not_assumed_stateless(hopper):
+    env = gym.wrappers.TransformReward(hopper, lambda r: 2 * r)
+    env.reset(seed=0)
+    with pytest.raises(snapshotrl.UnsupportedEnvError, match="TransformReward"):
+        snapshotrl.capture(env)

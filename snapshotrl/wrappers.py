@@ -1,0 +1,244 @@
+"""``SnapshotReset``: S3RL (and SnapshotRL, and their ablations) as an environment wrapper.
+
+The learning algorithm is not touched: during the first ``phase_steps`` environment steps,
+each ``reset()`` puts the env into a snapshot of a state the teacher visited (chosen with
+Status Classification), and episodes are cut short after ``truncate`` steps (Student
+Trajectory Truncation); after the phase the wrapper steps aside (weaning).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+
+from .dataset import SnapshotDataset
+from .sampling import ClusterSampler, UniformSampler, kmeans_1d
+from .snapshot import restore
+
+__all__ = ["EpisodeStart", "SnapshotReset", "make_vector_env"]
+
+_SAMPLER_SALT = 0x5EED5A4D  # so the sampler's stream differs from the env's for the same seed
+
+
+class EpisodeStart(NamedTuple):
+    """One entry of :attr:`SnapshotReset.starts`: how an episode began."""
+
+    step: int  # steps taken through the wrapper before this episode
+    snapshot: int  # dataset index it was restored from; -1 for a plain reset
+    cluster: int  # its value cluster; -1 for a plain reset or uniform sampling
+
+
+def _check_count(name: str, value: Any, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Start episodes from a teacher's snapshots for the first ``phase_steps`` steps.
+
+    ==============  ============================================  ==============================
+    method          arguments                                     episodes during the phase
+    ==============  ============================================  ==============================
+    ``s3rl``        ``dataset, clusters=6, truncate=100``         snapshot starts, by cluster, T=100
+    ``srl+stt``     ``dataset, clusters=None, truncate=100``      snapshot starts, uniform, T=100
+    ``srl+sc``      ``dataset, clusters=6, truncate=None``        snapshot starts, by cluster
+    ``srl``         ``dataset, clusters=None, truncate=None``     snapshot starts, uniform
+    ``baseline+stt`` ``None, truncate=100``                       plain resets, T=100
+    ==============  ============================================  ==============================
+
+    * **Sampling.** With ``clusters=K`` the dataset's teacher values are split into K clusters
+      by exact 1-D k-means; a reset draws a cluster uniformly, then a snapshot in it uniformly.
+      ``clusters=None`` draws uniformly among all snapshots. ``reset()``'s ``info["snapshot"]``
+      says which snapshot (``index``, ``cluster``, teacher ``value``, the teacher's ``episode``
+      and ``step``).
+    * **Truncation (STT).** An episode that starts during the phase is truncated
+      (``truncated=True``, never ``terminated``) after ``truncate`` steps. ``truncate=None``
+      keeps the env's own horizon *counted from the start of the teacher's episode*: a
+      snapshot taken at step 600 of a 1000-step env leaves 400 steps, so no episode runs
+      longer than the unwrapped env allows. (The paper's code counted a fresh 1000 steps from
+      the snapshot; we do not, so "no STT" means exactly the env's own time limit.)
+    * **Weaning.** Steps taken through this wrapper are counted; the episode running when the
+      count reaches ``phase_steps`` is truncated at that step, and from then on the wrapper is
+      transparent: plain resets, the env's own time limit, nothing else changed.
+      ``phase_steps=0`` makes it transparent from the start.
+    * **Separate statistics.** When an episode that started from a snapshot ends, its return
+      and length since the restore are in ``info["snapshot_episode"]`` (with the snapshot's
+      ``index`` and the teacher's return up to it, ``teacher_return``). If an inner
+      ``RecordEpisodeStatistics`` wrote ``info["episode"]`` for it, that entry is moved there,
+      so ``info["episode"]`` only ever describes real episodes. Put ``RecordEpisodeStatistics``
+      (or Stable-Baselines3's ``Monitor``) *inside* this wrapper, not outside: outside, it
+      would count snapshot episodes as if they were real.
+    * **Vector envs.** Use one wrapper per sub-env (each samples its own snapshots);
+      :func:`make_vector_env` builds them and splits ``phase_steps`` over the sub-envs so that
+      together they take exactly ``phase_steps`` steps in the phase.
+
+    The env's own RNG is left alone by snapshot starts (``restore_rng=False``), so the plain
+    resets after the phase are as random as without the wrapper. ``reset(seed=s)`` seeds the
+    env and the snapshot sampler.
+
+    >>> import gymnasium as gym, numpy as np, snapshotrl
+    >>> ds = snapshotrl.collect("Pendulum-v1", lambda obs: np.zeros(1), episodes=2, every=20,
+    ...                         value_fn=lambda obs: float(obs[0]))
+    >>> env = snapshotrl.SnapshotReset(gym.make("Pendulum-v1"), ds, clusters=2, truncate=5,
+    ...                                phase_steps=10, seed=0)
+    >>> obs, info = env.reset(seed=0)
+    >>> sorted(info["snapshot"])
+    ['cluster', 'episode', 'index', 'step', 'value']
+    >>> for t in range(5):
+    ...     obs, reward, terminated, truncated, info = env.step(np.zeros(1))
+    >>> truncated, info["snapshot_episode"]["l"]
+    (True, 5)
+    >>> [start.snapshot >= 0 for start in env.starts]
+    [True]
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        dataset: SnapshotDataset | None,
+        *,
+        clusters: int | None = 6,
+        truncate: int | None = 100,
+        phase_steps: int = 100_000,
+        seed: int | None = None,
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(
+            self, dataset=dataset, clusters=clusters, truncate=truncate, phase_steps=phase_steps,
+            seed=seed, _disable_deepcopy=True,
+        )  # fmt: skip
+        gym.Wrapper.__init__(self, env)
+        if dataset is not None and not isinstance(dataset, SnapshotDataset):
+            raise TypeError(f"dataset must be a snapshotrl.SnapshotDataset or None, got {type(dataset).__name__}")
+        if truncate is not None:
+            _check_count("truncate", truncate, 1)
+        _check_count("phase_steps", phase_steps, 0)
+        if seed is not None:
+            _check_count("seed", seed, 0)
+        self.dataset = dataset
+        self.truncate = truncate
+        self.phase_steps = int(phase_steps)
+        self.clusters = clusters if dataset is not None else None
+        self.labels: np.ndarray | None = None  # cluster of each snapshot
+        if dataset is not None:
+            if len(dataset) == 0:
+                raise ValueError("the snapshot dataset is empty")
+            dataset.check_compatible(env)  # another env or other kwargs fail here, not later
+            if clusters is not None:
+                _check_count("clusters", clusters, 1)
+                if dataset.values is None:
+                    raise ValueError(
+                        "clusters needs teacher values, and this dataset has none: collect it "
+                        "with value_fn=..., or pass clusters=None for uniform sampling"
+                    )
+                self.labels, _ = kmeans_1d(dataset.values, clusters)
+        self._seed = seed
+        self._sampler = self._make_sampler(seed)
+        self.total_steps = 0  # steps taken through this wrapper
+        self.starts: list[EpisodeStart] = []
+        self._episode_steps = 0
+        self._episode_return = 0.0
+        self._phase_episode = False  # started in the phase, from a snapshot or to be truncated
+        self._snapshot = -1  # dataset index this episode started from, or -1
+
+    @property
+    def in_phase(self) -> bool:
+        """Whether the snapshot phase is still on (``total_steps < phase_steps``)."""
+        return self.total_steps < self.phase_steps
+
+    def _make_sampler(self, seed: Any) -> UniformSampler | ClusterSampler | None:
+        if self.dataset is None:
+            return None
+        rng_seed = None if seed is None else [int(s) for s in np.atleast_1d(seed)] + [_SAMPLER_SALT]
+        if self.labels is None:
+            return UniformSampler(len(self.dataset), seed=rng_seed)
+        return ClusterSampler(self.labels, seed=rng_seed)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        self._episode_steps, self._episode_return = 0, 0.0
+        in_phase = self.in_phase
+        self._phase_episode = in_phase and (self.dataset is not None or self.truncate is not None)
+        if not in_phase or self.dataset is None:
+            self._snapshot = -1
+            self.starts.append(EpisodeStart(self.total_steps, -1, -1))
+            return self.env.reset(seed=seed, options=options)
+
+        if seed is not None:  # seed the env's RNG as a plain reset would, and the sampler
+            self.env.reset(seed=seed, options=options)
+            self._sampler = self._make_sampler([seed] if self._seed is None else [seed, self._seed])
+        index = self._sampler.sample()
+        self._snapshot = index
+        cluster = -1 if self.labels is None else int(self.labels[index])
+        self.starts.append(EpisodeStart(self.total_steps, index, cluster))
+        obs, info = restore(self.env, self.dataset[index], restore_rng=False, restore_statistics=False)
+        ds = self.dataset
+        info["snapshot"] = {
+            "index": index,
+            "cluster": cluster,
+            "value": float(ds.values[index]) if ds.values is not None else float("nan"),
+            "episode": int(ds.episode_index[index]),
+            "step": int(ds.step_index[index]),
+        }
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.total_steps += 1
+        self._episode_steps += 1
+        self._episode_return += float(reward)
+        if self._phase_episode and not terminated:
+            # STT, and the end of the phase: no phase episode runs past phase_steps.
+            if self.total_steps == self.phase_steps or (
+                self.truncate is not None and self._episode_steps >= self.truncate
+            ):
+                truncated = True
+        if (terminated or truncated) and self._snapshot >= 0:
+            inner = info.pop("episode", None)  # an inner RecordEpisodeStatistics' view of it
+            info["snapshot_episode"] = {
+                "r": self._episode_return,
+                "l": self._episode_steps,
+                "index": self._snapshot,
+                "teacher_return": float(self.dataset.return_so_far[self._snapshot]),
+                **({"inner": inner} if inner is not None else {}),
+            }
+        return obs, reward, terminated, truncated, info
+
+
+def make_vector_env(
+    make_env: Callable[[], gym.Env] | str,
+    num_envs: int,
+    dataset: SnapshotDataset | None,
+    *,
+    vectorization: str = "sync",
+    autoreset_mode: str | gym.vector.AutoresetMode = gym.vector.AutoresetMode.NEXT_STEP,
+    phase_steps: int = 100_000,
+    seed: int | None = None,
+    **wrapper_kwargs: Any,
+) -> gym.vector.VectorEnv:
+    """A vector env of ``num_envs`` sub-envs, each inside its own :class:`SnapshotReset`.
+
+    The phase is counted over all sub-envs together: sub-env ``i`` gets ``phase_steps //
+    num_envs`` steps of it (the first ``phase_steps % num_envs`` sub-envs one more), so the
+    sub-envs take exactly ``phase_steps`` steps in the phase between them. Each stops when its
+    own share is used up. (A NEXT_STEP autoreset step only resets, so it takes no env step and
+    is not counted.) Sub-env ``i`` samples with seed ``seed + i`` (or fresh entropy).
+
+    Args:
+        make_env: an env id, or a function that builds the (unwrapped by SnapshotReset) env.
+        vectorization: ``"sync"`` (SyncVectorEnv) or ``"async"`` (AsyncVectorEnv).
+        wrapper_kwargs: ``clusters``, ``truncate``, as for :class:`SnapshotReset`.
+    """
+    _check_count("num_envs", num_envs, 1)
+    _check_count("phase_steps", phase_steps, 0)
+    if vectorization not in ("sync", "async"):
+        raise ValueError(f"vectorization must be 'sync' or 'async', got {vectorization!r}")
+    build = (lambda: gym.make(make_env)) if isinstance(make_env, str) else make_env
+
+    def sub_env(i: int) -> Callable[[], gym.Env]:
+        share = phase_steps // num_envs + (1 if i < phase_steps % num_envs else 0)
+        sub_seed = None if seed is None else seed + i
+        return lambda: SnapshotReset(build(), dataset, phase_steps=share, seed=sub_seed, **wrapper_kwargs)
+
+    vector_cls = gym.vector.SyncVectorEnv if vectorization == "sync" else gym.vector.AsyncVectorEnv
+    return vector_cls([sub_env(i) for i in range(num_envs)], autoreset_mode=autoreset_mode)

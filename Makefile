@@ -1,16 +1,29 @@
 # `make demo` and `make test` set everything up themselves: a .venv with the package and
 # the pinned versions in constraints.txt. Nothing here needs a GPU.
+#
+# PyTorch (used by the tests' Stable-Baselines3 checks, and by training): a plain
+# `pip install torch` on Linux fetches a multi-GB CUDA build. So before anything else we take,
+# in order: a wheel already on this machine's pip find-links (no download), the CPU build from
+# PyTorch's own index when there is no NVIDIA GPU on Linux, or else PyPI's default build.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+TORCH := $(shell sed -n 's/^torch==//p' constraints.txt)
+PIP := $(BIN)/python -m pip --disable-pip-version-check
 
 .PHONY: demo test test-all bench clean
 
 $(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 10) else "snapshotrl needs Python >= 3.10, found " + sys.version.split()[0])'
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c constraints.txt -e ".[test]"
+	@$(BIN)/python -c "import torch" 2>/dev/null \
+	  || $(PIP) install --quiet --no-index --no-deps "torch==$(TORCH)" 2>/dev/null \
+	  || { [ "$$(uname -s)" = Linux ] && ! command -v nvidia-smi >/dev/null 2>&1 \
+	       && $(PIP) install --quiet "torch==$(TORCH)" --index-url https://download.pytorch.org/whl/cpu \
+	            --extra-index-url https://pypi.org/simple; } \
+	  || true  # otherwise the next line takes PyPI's build
+	$(PIP) install --quiet -c constraints.txt -e ".[test]"
 	@touch $(STAMP)
 
 demo: $(STAMP)

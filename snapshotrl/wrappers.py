@@ -63,13 +63,14 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
       count reaches ``phase_steps`` is truncated at that step, and from then on the wrapper is
       transparent: plain resets, the env's own time limit, nothing else changed.
       ``phase_steps=0`` makes it transparent from the start.
-    * **Separate statistics.** When an episode that started from a snapshot ends, its return
-      and length since the restore are in ``info["snapshot_episode"]`` (with the snapshot's
-      ``index`` and the teacher's return up to it, ``teacher_return``). If an inner
-      ``RecordEpisodeStatistics`` wrote ``info["episode"]`` for it, that entry is moved there,
-      so ``info["episode"]`` only ever describes real episodes. Put ``RecordEpisodeStatistics``
-      (or Stable-Baselines3's ``Monitor``) *inside* this wrapper, not outside: outside, it
-      would count snapshot episodes as if they were real.
+    * **Separate statistics.** An episode that starts during the phase (from a snapshot, or
+      a plain start cut by STT in ``baseline+stt``) is not a real episode: when it ends, its
+      return and length since its start are in ``info["phase_episode"]``, with the snapshot's
+      ``index`` (-1 for a plain start) and the teacher's return up to the snapshot
+      (``teacher_return``). If an inner ``RecordEpisodeStatistics`` wrote ``info["episode"]``
+      for it, that entry is moved to ``info["phase_episode"]["inner"]``, so ``info["episode"]``
+      only ever describes real episodes. Put ``RecordEpisodeStatistics`` *inside* this wrapper,
+      not outside: outside, it would count phase episodes as if they were real.
     * **Vector envs.** Use one wrapper per sub-env (each samples its own snapshots);
       :func:`make_vector_env` builds them and splits ``phase_steps`` over the sub-envs so that
       together they take exactly ``phase_steps`` steps in the phase.
@@ -88,7 +89,7 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
     ['cluster', 'episode', 'index', 'step', 'value']
     >>> for t in range(5):
     ...     obs, reward, terminated, truncated, info = env.step(np.zeros(1))
-    >>> truncated, info["snapshot_episode"]["l"]
+    >>> truncated, info["phase_episode"]["l"]
     (True, 5)
     >>> [start.snapshot >= 0 for start in env.starts]
     [True]
@@ -193,13 +194,14 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 self.truncate is not None and self._episode_steps >= self.truncate
             ):
                 truncated = True
-        if (terminated or truncated) and self._snapshot >= 0:
+        if (terminated or truncated) and self._phase_episode:
             inner = info.pop("episode", None)  # an inner RecordEpisodeStatistics' view of it
-            info["snapshot_episode"] = {
+            index = self._snapshot
+            info["phase_episode"] = {
                 "r": self._episode_return,
                 "l": self._episode_steps,
-                "index": self._snapshot,
-                "teacher_return": float(self.dataset.return_so_far[self._snapshot]),
+                "index": index,
+                "teacher_return": float(self.dataset.return_so_far[index]) if index >= 0 else 0.0,
                 **({"inner": inner} if inner is not None else {}),
             }
         return obs, reward, terminated, truncated, info

@@ -1,0 +1,255 @@
+"""SnapshotReset: sampling, exact starts, truncation, weaning, vector envs, checkers, bad input."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from conftest import bits, first_difference, random_actions, rollout
+
+import snapshotrl
+from snapshotrl import SnapshotReset
+from snapshotrl.demo import LinearPolicy
+
+
+def collect(env_id: str, episodes: int = 3, every: int = 10, **make_kwargs) -> snapshotrl.SnapshotDataset:
+    env = gym.make(env_id, **make_kwargs)
+    policy = LinearPolicy(env, seed=0)
+    # A value that grows with the step, so the clusters are meaningful and unequal in size.
+    return snapshotrl.collect(env, policy, episodes=episodes, every=every, seed=1,
+                              value_fn=lambda obs: float(np.square(obs).sum()))  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def hopper_ds():
+    return collect("Hopper-v4", episodes=6, every=5)
+
+
+@pytest.fixture(scope="module")
+def cheetah_ds():
+    return collect("HalfCheetah-v5", episodes=2, every=10, max_episode_steps=200)
+
+
+def run(env: gym.Env, steps: int, seed: int = 0) -> list[dict]:
+    """Step with random actions; return one record per finished episode."""
+    episodes, obs_info = [], env.reset(seed=seed)
+    start_info, length = obs_info[1], 0
+    for action in random_actions(env, steps, seed):
+        _, _, terminated, truncated, info = env.step(action)
+        length += 1
+        if terminated or truncated:
+            episodes.append({"start": start_info, "length": length, "terminated": terminated,
+                             "truncated": truncated, "info": info})  # fmt: skip
+            start_info, length = env.reset()[1], 0
+    return episodes
+
+
+def test_clusters_are_drawn_about_equally(hopper_ds):
+    env = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, clusters=4, truncate=1, phase_steps=10**9, seed=0)
+    clusters = []
+    for _ in range(4000):
+        clusters.append(env.reset()[1]["snapshot"]["cluster"])
+        env.step(env.action_space.sample())
+    shares = np.bincount(clusters, minlength=4) / len(clusters)
+    sizes = np.bincount(env.labels, minlength=4)
+    assert sizes.max() > 2 * sizes.min(), "the test needs unequal clusters to mean anything"
+    assert np.allclose(shares, 0.25, atol=0.03)
+    uniform = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, clusters=None, seed=0)
+    drawn = [uniform.reset()[1]["snapshot"]["index"] for _ in range(4000)]
+    assert np.allclose(np.bincount(env.labels[drawn], minlength=4) / 4000, sizes / sizes.sum(), atol=0.03)
+
+
+def test_a_reset_puts_the_env_exactly_where_restoring_by_hand_does(hopper_ds):
+    env = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, truncate=None, seed=3)
+    for episode in range(3):
+        obs, info = env.reset()
+        index = info["snapshot"]["index"]
+        assert info["snapshot"]["value"] == hopper_ds.values[index]
+        assert info["snapshot"]["step"] == hopper_ds.step_index[index]
+        by_hand = gym.make("Hopper-v4")
+        hand_obs, _ = snapshotrl.restore(by_hand, hopper_ds[index], restore_rng=False)
+        assert bits(obs) == bits(hand_obs)
+        actions = random_actions(by_hand, 40, seed=episode)
+        ours = [bits(env.step(a)[0]) for a in actions[:5]]  # the episode may end early:
+        theirs = [bits(by_hand.step(a)[0]) for a in actions[:5]]  # compare its first steps
+        assert ours == theirs
+
+
+def test_stt_truncates_after_exactly_t_steps(cheetah_ds):
+    env = SnapshotReset(gym.make("HalfCheetah-v5", max_episode_steps=200), cheetah_ds, truncate=25,
+                        phase_steps=10**9, seed=0)  # fmt: skip
+    episodes = run(env, 500)
+    # the TimeLimit may cut an episode from a late snapshot shorter; it never runs longer
+    for e in episodes:
+        left = 200 - e["start"]["snapshot"]["step"]
+        assert e["length"] == min(25, left) and e["truncated"] and not e["terminated"]
+    assert sum(e["length"] == 25 for e in episodes) > 10
+
+
+def test_terminated_episodes_are_not_relabelled(hopper_ds):
+    env = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, truncate=100, phase_steps=10**9, seed=0)
+    episodes = run(env, 600)
+    falls = [e for e in episodes if e["terminated"]]
+    assert falls and all(not e["truncated"] and e["length"] <= 100 for e in falls)
+
+
+def test_no_stt_keeps_the_envs_own_horizon_from_the_teachers_start(cheetah_ds):
+    env = SnapshotReset(gym.make("HalfCheetah-v5", max_episode_steps=200), cheetah_ds, truncate=None,
+                        phase_steps=10**9, seed=1)  # fmt: skip
+    episodes = run(env, 1500)
+    assert len(episodes) >= 5
+    for e in episodes:
+        assert e["length"] == 200 - e["start"]["snapshot"]["step"] and e["truncated"]
+
+
+@pytest.mark.parametrize("phase_steps", [0, 1, 37, 250])
+def test_the_phase_ends_at_exactly_phase_steps(hopper_ds, phase_steps):
+    env = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, truncate=30, phase_steps=phase_steps, seed=0)
+    episodes = run(env, phase_steps + 400)
+    phase_lengths, after = [], []
+    steps = 0
+    for e in episodes:
+        (phase_lengths if "snapshot" in e["start"] else after).append(e)
+        if "snapshot" in e["start"]:
+            steps += e["length"]
+    assert steps == phase_steps  # the episode running at the switch is cut there
+    assert all(e["length"] <= 30 for e in phase_lengths)
+    assert after and all("snapshot" not in e["start"] for e in after)
+    assert any(e["length"] > 30 for e in after) or phase_steps == 250  # no STT after weaning
+    assert env.total_steps == phase_steps + 400 and not env.in_phase
+    assert [s.snapshot >= 0 for s in env.starts] == ["snapshot" in e["start"] for e in episodes] + [False]
+
+
+def test_after_the_phase_the_wrapper_is_transparent(hopper_ds):
+    wrapped = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, phase_steps=0)
+    plain = gym.make("Hopper-v4")
+    actions = random_actions(plain, 300, seed=0)
+    assert bits(wrapped.reset(seed=5)[0]) == bits(plain.reset(seed=5)[0])
+    assert first_difference(rollout(wrapped, actions), rollout(plain, actions)) is None
+
+
+def test_baseline_plus_stt_truncates_plain_resets(hopper_ds):
+    env = SnapshotReset(gym.make("HalfCheetah-v5"), None, truncate=20, phase_steps=100, seed=0)
+    episodes = run(env, 300)
+    assert [e["length"] for e in episodes[:5]] == [20] * 5
+    assert [e["info"]["phase_episode"]["index"] for e in episodes[:5]] == [-1] * 5
+    assert all("snapshot" not in e["start"] for e in episodes)
+    assert all(s.snapshot == -1 for s in env.starts)
+
+
+def test_snapshot_episodes_are_reported_apart(hopper_ds):
+    inner = gym.wrappers.RecordEpisodeStatistics(gym.make("Hopper-v4"))
+    env = SnapshotReset(inner, hopper_ds, truncate=15, phase_steps=200, seed=0)
+    episodes = run(env, 800)
+    kinds = set()
+    for e in episodes:
+        if "snapshot" in e["start"]:
+            stats = e["info"]["phase_episode"]
+            assert "episode" not in e["info"] and stats["l"] == e["length"]
+            assert stats["teacher_return"] == hopper_ds.return_so_far[stats["index"]]
+            if "inner" in stats:  # the inner wrapper saw the end (a fall), not our truncation
+                kinds.add("inner")
+                assert stats["inner"]["l"] == e["length"]
+                assert stats["r"] == pytest.approx(stats["inner"]["r"])  # the student's own return
+        else:
+            kinds.add("real")
+            assert "phase_episode" not in e["info"] and e["info"]["episode"]["l"] == e["length"]
+    assert kinds == {"inner", "real"}
+
+
+def test_seeded_resets_are_reproducible(hopper_ds):
+    def indices(seed):
+        env = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, seed=None)
+        first = env.reset(seed=seed)[1]["snapshot"]["index"]
+        return [first] + [env.reset()[1]["snapshot"]["index"] for _ in range(20)]
+
+    assert indices(4) == indices(4) and indices(4) != indices(5)
+    a = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, seed=9)
+    b = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, seed=9)
+    assert [a.reset()[1]["snapshot"]["index"] for _ in range(20)] == [b.reset()[1]["snapshot"]["index"] for _ in range(20)]
+
+
+def vector_starts(envs) -> list[list]:
+    return list(envs.get_attr("starts"))
+
+
+@pytest.mark.parametrize("vectorization", ["sync", "async"])
+@pytest.mark.parametrize("mode", [gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP])
+def test_vector_envs_split_the_phase_and_sample_their_own_snapshots(hopper_ds, vectorization, mode):
+    envs = snapshotrl.make_vector_env("Hopper-v4", 3, hopper_ds, vectorization=vectorization,
+                                      autoreset_mode=mode, phase_steps=301, truncate=10, seed=0)  # fmt: skip
+    try:
+        envs.reset(seed=0)
+        envs.action_space.seed(0)
+        for _ in range(200):
+            envs.step(envs.action_space.sample())
+        totals = envs.get_attr("total_steps")
+        shares = envs.get_attr("phase_steps")
+        assert list(shares) == [101, 100, 100] and sum(shares) == 301
+        for starts, total, share in zip(vector_starts(envs), totals, shares):
+            in_phase = [s for s in starts if s.step < share]
+            assert in_phase and all(s.snapshot >= 0 for s in in_phase)
+            assert all(s.snapshot == -1 for s in starts if s.step >= share)
+            assert total > share  # every sub-env went past its share...
+            assert any(s.snapshot == -1 for s in starts)  # ...and was weaned
+        sequences = [[s.snapshot for s in starts[:6]] for starts in vector_starts(envs)]
+        assert len({tuple(seq) for seq in sequences}) == 3  # each sub-env draws its own
+    finally:
+        envs.close()
+
+
+def test_gymnasium_env_checker(hopper_ds):
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(SnapshotReset(gym.make("Hopper-v4"), hopper_ds, seed=0), skip_render_check=True)
+
+
+def test_stable_baselines3_env_checker(hopper_ds):
+    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    sb3_env_checker.check_env(SnapshotReset(gym.make("Hopper-v4"), hopper_ds, seed=0), warn=True)
+
+
+# --- bad input, refused at construction ------------------------------------------------------
+
+
+def test_refuses_a_dataset_from_another_env(hopper_ds):
+    with pytest.raises(snapshotrl.SnapshotMismatchError, match="env id"):
+        SnapshotReset(gym.make("Hopper-v5"), hopper_ds)
+    with pytest.raises(snapshotrl.SnapshotMismatchError, match="terminate_when_unhealthy"):
+        SnapshotReset(gym.make("Hopper-v4", terminate_when_unhealthy=False), hopper_ds)
+
+
+def test_refuses_a_dataset_without_values_when_clustering():
+    ds = snapshotrl.collect("Hopper-v4", lambda obs: np.zeros(3), episodes=1, every=5)
+    with pytest.raises(ValueError, match="clusters needs teacher values"):
+        SnapshotReset(gym.make("Hopper-v4"), ds, clusters=6)
+    SnapshotReset(gym.make("Hopper-v4"), ds, clusters=None)  # uniform sampling needs none
+
+
+def test_refuses_an_empty_dataset(hopper_ds):
+    empty = snapshotrl.SnapshotDataset(
+        hopper_ds.fingerprint, {k: v[:0] for k, v in hopper_ds._arrays.items()}, hopper_ds.values[:0], {}
+    )
+    with pytest.raises(ValueError, match="empty"):
+        SnapshotReset(gym.make("Hopper-v4"), empty)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"clusters": 0}, "clusters must be an integer >= 1"),
+        ({"clusters": 2.5}, "clusters must be an integer >= 1"),
+        ({"truncate": 0}, "truncate must be an integer >= 1"),
+        ({"truncate": -5}, "truncate must be an integer >= 1"),
+        ({"phase_steps": -1}, "phase_steps must be an integer >= 0"),
+        ({"seed": "zero"}, "seed must be an integer"),
+    ],
+)
+def test_refuses_bad_settings(hopper_ds, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        SnapshotReset(gym.make("Hopper-v4"), hopper_ds, **kwargs)
+
+
+def test_refuses_a_non_dataset():
+    with pytest.raises(TypeError, match="SnapshotDataset"):
+        SnapshotReset(gym.make("Hopper-v4"), [1, 2, 3])

@@ -37,6 +37,7 @@ test-all: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/snapshot_cost.py
+	$(BIN)/python benchmarks/wrapper_overhead.py
 
 clean:
 	rm -rf $(VENV) snapshots.npz .pytest_cache

@@ -4,7 +4,7 @@ The core (this package's top level) needs only numpy, gymnasium and mujoco (no t
 
 >>> import snapshotrl
 >>> sorted(n for n in snapshotrl.__all__ if n[0].islower())
-['capture', 'collect', 'fingerprint', 'make_vector_env', 'register_stateless_wrapper', 'restore', 'verify']
+['capture', 'collect', 'fingerprint', 'make_vector_env', 'method_settings', 'register_stateless_wrapper', 'restore', 'verify']
 """
 
 __version__ = "0.1.0"
@@ -20,9 +20,10 @@ from .snapshot import (
     restore,
 )
 from .dataset import ReplayReport, SnapshotDataset, collect, verify  # noqa: E402 (needs __version__)
-from .wrappers import EpisodeStart, SnapshotReset, make_vector_env  # noqa: E402
+from .wrappers import METHODS, EpisodeStart, SnapshotReset, make_vector_env, method_settings  # noqa: E402
 
 __all__ = [
+    "METHODS",
     "DatasetFileError",
     "EnvFingerprint",
     "EpisodeStart",
@@ -39,6 +40,7 @@ __all__ = [
     "collect",
     "fingerprint",
     "make_vector_env",
+    "method_settings",
     "register_stateless_wrapper",
     "restore",
     "verify",

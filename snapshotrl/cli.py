@@ -43,7 +43,104 @@ def _parser() -> argparse.ArgumentParser:
 
     inspect = commands.add_parser("inspect", help="print what a snapshot dataset file holds")
     inspect.add_argument("path", help="a dataset written by SnapshotDataset.save")
+
+    teacher_source = "builtin, a model.pt, a .cleanrl_model, hf://<org>/<repo>, or an SB3 .zip"
+    collect = commands.add_parser("collect", help="collect a teacher's snapshot dataset")
+    collect.add_argument("--env", required=True, help="env id, e.g. Hopper-v4")
+    collect.add_argument("--teacher", required=True, help=teacher_source)
+    collect.add_argument("--episodes", type=_positive, default=10, help="default: %(default)s")
+    collect.add_argument("--every", type=_positive, default=10, help="default: %(default)s")
+    collect.add_argument("--seed", type=int, default=0, help="default: %(default)s")
+    collect.add_argument("--out", required=True, help="dataset file to write, e.g. ds.npz")
+
+    train = commands.add_parser("train", help="train a student (or a baseline) and write its curves")
+    _add_run_arguments(train)
+    train.add_argument("--method", default="s3rl", help="baseline, baseline+stt, srl, srl+sc, srl+stt, "
+                       "s3rl (default: %(default)s)")  # fmt: skip
+    train.add_argument("--teacher", default="builtin", help=teacher_source + " (default: %(default)s)")
+    train.add_argument("--snapshots", help="use this dataset instead of collecting one from --teacher")
+    train.add_argument("--clusters", type=_positive, default=6, help="K of Status Classification (default: 6)")
+    train.add_argument("--truncate", type=_positive, default=100, help="T of trajectory truncation (default: 100)")
+    train.add_argument("--phase-steps", type=int, default=100_000, help="snapshot phase length (default: 100000)")
+    train.add_argument("--out", default="runs", help="runs go to OUT/<env>__<algo>__<method>__seed<seed>")
+
+    teacher = commands.add_parser("teacher", help="train and save teachers")
+    teacher_commands = teacher.add_subparsers(dest="teacher_command", metavar="COMMAND", required=True)
+    teacher_train = teacher_commands.add_parser("train", help="train a teacher and write its card")
+    _add_run_arguments(teacher_train)
+    teacher_train.add_argument("--out", required=True, help="directory of the teacher's run")
     return parser
+
+
+def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env", required=True, help="env id, e.g. Hopper-v4")
+    parser.add_argument("--algo", default="td3", choices=["td3"], help="default: %(default)s")
+    parser.add_argument("--total-timesteps", type=_positive, default=1_000_000, help="default: %(default)s")
+    parser.add_argument("--seed", type=int, default=1, help="default: %(default)s")
+    parser.add_argument("--learning-starts", type=int, help="steps of random actions first (default: the algorithm's)")
+    parser.add_argument("--eval-every", type=_positive, default=5_000, help="default: %(default)s")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda (default: %(default)s)")
+    parser.add_argument("--threads", type=int, default=0, help="torch threads, 0: torch's default")
+    parser.add_argument("--resume", action="store_true", help="continue a killed run from its checkpoint")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _run_settings(args: argparse.Namespace) -> dict:
+    import gymnasium as gym
+
+    gym.spec(args.env)  # an unknown env id fails here, in one line
+    settings = {"env_id": args.env, "seed": args.seed, "total_timesteps": args.total_timesteps,
+                "eval_every": args.eval_every, "device": args.device, "threads": args.threads,
+                "progress": not args.no_progress}  # fmt: skip
+    if args.learning_starts is not None:
+        settings["learning_starts"] = args.learning_starts
+    return settings
+
+
+def _collect(args: argparse.Namespace) -> None:
+    import gymnasium as gym
+
+    from .dataset import collect
+    from .teachers import load_teacher
+
+    gym.spec(args.env)
+    teacher = load_teacher(args.teacher, env_id=args.env)
+    env = gym.make(args.env)
+    teacher.check_env(env)
+    ds = collect(env, teacher.policy, episodes=args.episodes, every=args.every, value_fn=teacher.value,
+                 seed=args.seed, progress=True)  # fmt: skip
+    ds.metadata["collection"]["teacher"] = args.teacher
+    ds.save(args.out)
+    returns = ds.episode_returns
+    print(f"{args.out}: {len(ds)} snapshots from {len(returns)} episodes of {args.teacher} on {args.env} "
+          f"(return {returns.mean():.1f} ± {returns.std():.1f})")  # fmt: skip
+
+
+def _train(args: argparse.Namespace) -> None:
+    from .experiment import run
+
+    if args.phase_steps < 0:
+        raise ValueError(f"--phase-steps must be >= 0, got {args.phase_steps}")
+    settings = {**_run_settings(args), "method": args.method, "clusters": args.clusters,
+                "truncate": args.truncate, "phase_steps": args.phase_steps}  # fmt: skip
+    run_dir = run(args.algo, settings, teacher=args.teacher, snapshots=args.snapshots, out=args.out,
+                  resume=args.resume)  # fmt: skip
+    print(f"{run_dir}: done; evaluations in {run_dir / 'evaluations.csv'}")
+
+
+def _teacher_train(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from .experiment import algorithm
+    from .teachers import load_teacher, write_card
+
+    config_type, train = algorithm(args.algo)
+    config = config_type(**_run_settings(args), out=args.out)
+    model = train(config, None, resume=args.resume)
+    teacher = load_teacher(model, env_id=args.env)
+    card = write_card(Path(model), teacher, steps=args.total_timesteps, seed=args.seed)
+    print(f"{model}: {card['eval_return_mean']:.1f} ± {card['eval_return_std']:.1f} over "
+          f"{card['eval_episodes']} deterministic episodes (card: {Path(model).with_suffix('.json')})")  # fmt: skip
 
 
 def _inspect(path: str) -> None:
@@ -82,7 +179,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "inspect":
             _inspect(args.path)
             return 0
-    except (SnapshotError, FileNotFoundError, ValueError) as error:
+        if args.command == "collect":
+            _collect(args)
+        elif args.command == "train":
+            _train(args)
+        elif args.command == "teacher":
+            _teacher_train(args)
+        return 0
+    except (SnapshotError, FileNotFoundError, FileExistsError, ValueError) as error:
         print(f"snapshotrl: error: {error}", file=sys.stderr)
         return 2
     except Exception as error:  # gymnasium's unknown-env errors and the like: one line, no trace
@@ -90,7 +194,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"snapshotrl: error: {error}", file=sys.stderr)
             return 2
         raise
-    return 0
 
 
 if __name__ == "__main__":

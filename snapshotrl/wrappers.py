@@ -17,7 +17,31 @@ from .dataset import SnapshotDataset
 from .sampling import ClusterSampler, UniformSampler, kmeans_1d
 from .snapshot import restore
 
-__all__ = ["EpisodeStart", "SnapshotReset", "make_vector_env"]
+__all__ = ["METHODS", "EpisodeStart", "SnapshotReset", "make_vector_env", "method_settings"]
+
+# The methods of the paper's ablation, by the names used everywhere (CLI, files, plots).
+METHODS = ("baseline", "baseline+stt", "srl", "srl+sc", "srl+stt", "s3rl")
+
+
+def method_settings(method: str, clusters: int = 6, truncate: int = 100) -> dict[str, Any] | None:
+    """The :class:`SnapshotReset` arguments of a method (``None``: no wrapper at all).
+
+    >>> method_settings("s3rl")
+    {'snapshots': True, 'clusters': 6, 'truncate': 100}
+    >>> method_settings("baseline+stt", truncate=50)
+    {'snapshots': False, 'clusters': None, 'truncate': 50}
+    """
+    table = {
+        "baseline": None,
+        "baseline+stt": {"snapshots": False, "clusters": None, "truncate": truncate},
+        "srl": {"snapshots": True, "clusters": None, "truncate": None},
+        "srl+sc": {"snapshots": True, "clusters": clusters, "truncate": None},
+        "srl+stt": {"snapshots": True, "clusters": None, "truncate": truncate},
+        "s3rl": {"snapshots": True, "clusters": clusters, "truncate": truncate},
+    }
+    if method not in table:
+        raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    return table[method]
 
 _SAMPLER_SALT = 0x5EED5A4D  # so the sampler's stream differs from the env's for the same seed
 
@@ -142,6 +166,31 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._episode_return = 0.0
         self._phase_episode = False  # started in the phase, from a snapshot or to be truncated
         self._snapshot = -1  # dataset index this episode started from, or -1
+
+    def state_dict(self) -> dict[str, Any]:
+        """The wrapper's own state (counters, sampler RNG, current episode), for checkpoints.
+
+        The env inside is snapshotted separately with :func:`snapshotrl.capture`.
+        """
+        return {
+            "total_steps": self.total_steps,
+            "starts": [list(s) for s in self.starts],
+            "episode_steps": self._episode_steps,
+            "episode_return": self._episode_return,
+            "phase_episode": self._phase_episode,
+            "snapshot": self._snapshot,
+            "sampler_rng": None if self._sampler is None else self._sampler.rng.bit_generator.state,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.total_steps = int(state["total_steps"])
+        self.starts = [EpisodeStart(*s) for s in state["starts"]]
+        self._episode_steps = int(state["episode_steps"])
+        self._episode_return = float(state["episode_return"])
+        self._phase_episode = bool(state["phase_episode"])
+        self._snapshot = int(state["snapshot"])
+        if self._sampler is not None and state["sampler_rng"] is not None:
+            self._sampler.rng.bit_generator.state = state["sampler_rng"]
 
     @property
     def in_phase(self) -> bool:

@@ -1,0 +1,1 @@
+"""Training algorithms (need the `train` extra: torch). One readable file per algorithm."""

@@ -1,0 +1,296 @@
+"""Small pieces the algorithms share: replay buffer, evaluation, run files, checkpoints.
+
+Everything here serves one rule of the protocol: evaluation runs on a separate, unchanged
+env (never through SnapshotReset), with deterministic actions, and a run's files on disk are
+always complete: evaluations are appended row by row, checkpoints are written atomically, and
+a resumed run first drops any evaluation rows newer than its checkpoint.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import sys
+import time
+from dataclasses import fields
+from pathlib import Path
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import snapshotrl
+from snapshotrl.dataset import SnapshotDataset
+from snapshotrl.snapshot import Snapshot, capture, restore
+from snapshotrl.wrappers import SnapshotReset, method_settings
+
+EVAL_COLUMNS = ["step", "return_mean", "return_std", "episode_lengths", "returns", "wall_time", "in_phase"]
+
+
+def versions() -> dict[str, str]:
+    import mujoco
+
+    return {
+        "snapshotrl": snapshotrl.__version__,
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "gymnasium": gym.__version__,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "machine": platform.machine(),
+    }
+
+
+# --------------------------------------------------------------------------------------
+# Envs
+
+
+def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> gym.Env:
+    """The unchanged env, with episode statistics (inside any SnapshotReset put around it)."""
+    return gym.wrappers.RecordEpisodeStatistics(gym.make(env_id, **(env_kwargs or {})))
+
+
+def make_train_env(config: Any, dataset: SnapshotDataset | None) -> gym.Env:
+    """The training env of ``config.method``: the method only changes how this env is built."""
+    env = make_env(config.env_id, config.env_kwargs)
+    settings = method_settings(config.method, config.clusters, config.truncate)
+    if settings is None:
+        return env
+    if settings["snapshots"] and dataset is None:
+        raise ValueError(f"method {config.method!r} needs a snapshot dataset")
+    return SnapshotReset(
+        env,
+        dataset if settings["snapshots"] else None,
+        clusters=settings["clusters"],
+        truncate=settings["truncate"],
+        phase_steps=config.phase_steps,
+        seed=config.seed,
+    )
+
+
+def evaluate(policy: Callable[[np.ndarray], np.ndarray], env: gym.Env, episodes: int, seed: int):
+    """Returns and lengths of ``episodes`` deterministic episodes, reset with seeds seed, seed+1..."""
+    returns, lengths = [], []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        total, length, done = 0.0, 0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            total += float(reward)
+            length += 1
+            done = terminated or truncated
+        returns.append(total)
+        lengths.append(length)
+    return np.array(returns), np.array(lengths)
+
+
+# --------------------------------------------------------------------------------------
+# Replay buffer
+
+
+class ReplayBuffer:
+    """Transitions in preallocated float32 arrays; batches are drawn on the torch side.
+
+    The numpy arrays and the torch tensors share memory, so adding a transition is a few
+    numpy writes and sampling is one ``randint`` and one ``index_select`` per field.
+    """
+
+    FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated")
+
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int, device: str = "cpu") -> None:
+        self.capacity, self.device = int(capacity), torch.device(device)
+        shapes = {"obs": (obs_dim,), "actions": (act_dim,), "rewards": (), "next_obs": (obs_dim,), "terminated": ()}
+        self.arrays = {name: np.zeros((self.capacity, *shapes[name]), dtype=np.float32) for name in self.FIELDS}
+        self.tensors = {name: torch.from_numpy(array) for name, array in self.arrays.items()}
+        self.size = self.position = 0
+
+    def add(self, obs, action, reward, next_obs, terminated) -> None:
+        i = self.position
+        a = self.arrays
+        a["obs"][i], a["actions"][i], a["rewards"][i] = obs, action, reward
+        a["next_obs"][i], a["terminated"][i] = next_obs, terminated
+        self.position = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch_size: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
+        index = torch.randint(self.size, (batch_size,), generator=generator)
+        return {name: t.index_select(0, index).to(self.device, non_blocking=True) for name, t in self.tensors.items()}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"size": self.size, "position": self.position,
+                **{name: self.tensors[name][: self.size].clone() for name in self.FIELDS}}  # fmt: skip
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.size, self.position = int(state["size"]), int(state["position"])
+        for name in self.FIELDS:
+            self.arrays[name][: self.size] = state[name].numpy()
+
+
+# --------------------------------------------------------------------------------------
+# Run files
+
+
+def config_dict(config: Any) -> dict[str, Any]:
+    return {f.name: getattr(config, f.name) for f in fields(config)}
+
+
+class RunFiles:
+    """A run's directory: config.json, versions.json, evaluations.csv, checkpoint.pt, tb/."""
+
+    def __init__(self, out: str | os.PathLike, config: Any, algorithm: str, resume: bool) -> None:
+        self.root = Path(out)
+        self.csv = self.root / "evaluations.csv"
+        self.checkpoint = self.root / "checkpoint.pt"
+        self.model = self.root / "model.pt"
+        if (self.root / "config.json").exists() and not resume:
+            raise FileExistsError(f"{self.root} already holds a run; pass --resume to continue it "
+                                  "or choose another --out")  # fmt: skip
+        self.root.mkdir(parents=True, exist_ok=True)
+        record = {"algorithm": algorithm, **config_dict(config)}
+        config_path = self.root / "config.json"
+        if resume and config_path.exists():
+            previous = json.loads(config_path.read_text())
+            changed = {k for k in record if k not in ("total_timesteps", "progress", "threads", "device")
+                       and previous.get(k) != record[k]}  # fmt: skip
+            if changed:
+                raise ValueError(f"cannot resume {self.root} with other settings: {sorted(changed)} differ")
+        _write_atomic(config_path, json.dumps(record, indent=2, default=str))
+        _write_atomic(self.root / "versions.json", json.dumps(versions(), indent=2))
+        self.writer = None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(self.root / "tb"))
+        except ImportError:  # TensorBoard is optional: the CSV is the record
+            pass
+
+    def evaluated_steps(self) -> list[int]:
+        if not self.csv.exists():
+            return []
+        with self.csv.open() as f:
+            return [int(row["step"]) for row in csv.DictReader(f)]
+
+    def drop_evaluations_after(self, step: int) -> None:
+        """Forget evaluations newer than the checkpoint being resumed: they will be redone."""
+        if not self.csv.exists():
+            return
+        with self.csv.open() as f:
+            rows = [row for row in csv.DictReader(f) if int(row["step"]) <= step]
+        text = ",".join(EVAL_COLUMNS) + "\n" + "".join(",".join(row[c] for c in EVAL_COLUMNS) + "\n" for row in rows)
+        _write_atomic(self.csv, text)
+
+    def log_evaluation(self, step: int, returns: np.ndarray, lengths: np.ndarray, wall_time: float,
+                       in_phase: bool) -> None:  # fmt: skip
+        new = not self.csv.exists()
+        with self.csv.open("a", newline="") as f:
+            if new:
+                f.write(",".join(EVAL_COLUMNS) + "\n")
+            f.write(f"{step},{returns.mean():.6f},{returns.std():.6f},{';'.join(map(str, lengths))},"
+                    f"{';'.join(f'{r:.6f}' for r in returns)},{wall_time:.3f},{int(in_phase)}\n")  # fmt: skip
+            f.flush()
+            os.fsync(f.fileno())
+        self.scalar("eval/return_mean", float(returns.mean()), step)
+
+    def scalar(self, name: str, value: float, step: int) -> None:
+        if self.writer is not None:
+            self.writer.add_scalar(name, value, step)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def save_atomic(obj: Any, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+# --------------------------------------------------------------------------------------
+# Env state in checkpoints (plain tensors and strings, so torch.load(weights_only=True) reads it)
+
+
+def env_state(env: gym.Env, obs: np.ndarray) -> dict[str, Any]:
+    """The training env mid-episode: a snapshot of the env inside any SnapshotReset, its state."""
+    wrapper = env if isinstance(env, SnapshotReset) else None
+    snap = capture(wrapper.env if wrapper else env, observation=obs)
+    return {
+        "snapshot": {
+            "fingerprint": json.dumps(snap.fingerprint.to_dict()),
+            "state": torch.from_numpy(snap.state),
+            "derived": torch.from_numpy(snap.derived),
+            "observation": torch.from_numpy(np.asarray(snap.observation)),
+            "elapsed_steps": snap.elapsed_steps,
+            "rng_state": torch.frombuffer(bytearray(snap.rng_state), dtype=torch.uint8),
+            "episode_return": snap.episode_return,
+            "episode_length": snap.episode_length,
+        },
+        "wrapper": json.dumps(wrapper.state_dict()) if wrapper else None,
+    }
+
+
+def load_env_state(env: gym.Env, state: dict[str, Any]) -> np.ndarray:
+    from snapshotrl.snapshot import EnvFingerprint
+
+    s = state["snapshot"]
+    snap = Snapshot(
+        EnvFingerprint.from_dict(json.loads(s["fingerprint"])),
+        s["state"].numpy(),
+        s["derived"].numpy(),
+        s["observation"].numpy(),
+        int(s["elapsed_steps"]),
+        bytes(s["rng_state"].numpy()),
+        float(s["episode_return"]),
+        int(s["episode_length"]),
+    )
+    inner = env.env if isinstance(env, SnapshotReset) else env
+    obs, _ = restore(inner, snap)
+    if isinstance(env, SnapshotReset):
+        env.load_state_dict(json.loads(state["wrapper"]))
+    return obs
+
+
+def numpy_rng_state(rng: np.random.Generator) -> str:
+    return json.dumps(rng.bit_generator.state)
+
+
+def set_numpy_rng_state(rng: np.random.Generator, state: str) -> None:
+    rng.bit_generator.state = json.loads(state)
+
+
+class Progress:
+    """A tqdm bar with SPS and the latest evaluation on a terminal; nothing elsewhere."""
+
+    def __init__(self, total: int, initial: int, label: str, enabled: bool) -> None:
+        self.bar = None
+        if enabled and sys.stderr.isatty():
+            try:
+                from tqdm.auto import tqdm
+
+                self.bar = tqdm(total=total, initial=initial, desc=label, unit="step", smoothing=0.05)
+            except ImportError:
+                pass
+        self.last_eval = float("nan")
+
+    def update(self, steps: int, **postfix: Any) -> None:
+        if self.bar is not None:
+            self.bar.update(steps)
+            self.bar.set_postfix(eval=f"{self.last_eval:.0f}", **postfix, refresh=False)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def now() -> float:
+    return time.perf_counter()
+

@@ -1,0 +1,276 @@
+"""TD3 (Fujimoto et al. 2018), after CleanRL's td3_continuous_action.py, for gymnasium 1.x.
+
+Networks, defaults and update rules are CleanRL's, which are also the paper's TD3 table. The
+differences are about gymnasium 1.x and the protocol, not the algorithm: one env stepped
+directly (no vector-env autoreset to get wrong); truncated episodes bootstrap (only
+`terminated` stops the target); evaluation on a separate, unchanged env with the
+deterministic action; checkpoints that resume the run exactly where it stopped. S3RL and its
+ablations change only how the training env is built (`common.make_train_env`), never this file.
+
+    python -m snapshotrl.algos.td3 --env-id Hopper-v4 --total-timesteps 1000000 --out runs/td3
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from snapshotrl.algos import common
+from snapshotrl.dataset import SnapshotDataset
+
+
+@dataclass
+class TD3Config:
+    env_id: str = "Hopper-v4"
+    """the id of the environment"""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """keyword arguments for gym.make"""
+    seed: int = 1
+    """seed of the run (networks, exploration, env)"""
+    total_timesteps: int = 1_000_000
+    """total environment steps"""
+    learning_rate: float = 3e-4
+    """the learning rate of both optimizers"""
+    buffer_size: int = 1_000_000
+    """the replay memory buffer size"""
+    gamma: float = 0.99
+    """the discount factor gamma"""
+    tau: float = 0.005
+    """target smoothing coefficient"""
+    batch_size: int = 256
+    """the batch size of samples from the replay memory"""
+    policy_noise: float = 0.2
+    """the scale of policy noise (target policy smoothing)"""
+    exploration_noise: float = 0.1
+    """the scale of exploration noise"""
+    learning_starts: int = 25_000
+    """timestep to start learning (uniform random actions before)"""
+    policy_frequency: int = 2
+    """the frequency of training the policy (delayed)"""
+    noise_clip: float = 0.5
+    """noise clip parameter of the target policy smoothing regularization"""
+    method: str = "baseline"
+    """baseline, baseline+stt, srl, srl+sc, srl+stt or s3rl (the last five need snapshots)"""
+    clusters: int = 6
+    """K, the number of value clusters of Status Classification"""
+    truncate: int = 100
+    """T, the length of Student Trajectory Truncation"""
+    phase_steps: int = 100_000
+    """steps of the snapshot phase (weaning after)"""
+    eval_every: int = 5_000
+    """evaluate every this many steps (and at step 0)"""
+    eval_episodes: int = 3
+    """deterministic episodes per evaluation"""
+    checkpoint_every: int = 25_000
+    """save a checkpoint every this many steps"""
+    out: str = "runs/td3"
+    """directory of the run's files"""
+    device: str = "cpu"
+    """torch device: cpu or cuda"""
+    threads: int = 0
+    """torch threads (0: torch's default)"""
+    progress: bool = True
+    """show a progress bar on a terminal"""
+
+
+class QNetwork(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(obs_dim + act_dim, 256)
+        self.fc2 = nn.Linear(256, 256)
+        self.fc3 = nn.Linear(256, 1)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([obs, action], 1)
+        x = F.relu(self.fc1(x))
+        x = F.relu(self.fc2(x))
+        return self.fc3(x)
+
+
+class Actor(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int, low: np.ndarray, high: np.ndarray) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(obs_dim, 256)
+        self.fc2 = nn.Linear(256, 256)
+        self.fc_mu = nn.Linear(256, act_dim)
+        self.register_buffer("action_scale", torch.tensor((high - low) / 2.0, dtype=torch.float32))
+        self.register_buffer("action_bias", torch.tensor((high + low) / 2.0, dtype=torch.float32))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = F.relu(self.fc1(obs))
+        x = F.relu(self.fc2(x))
+        return torch.tanh(self.fc_mu(x)) * self.action_scale + self.action_bias
+
+
+def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: bool = False) -> Path:
+    """Train, writing the run's files to ``config.out``; returns the path of the final model."""
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    device = torch.device(config.device)
+    files = common.RunFiles(config.out, config, "td3", resume)
+    np_rng = np.random.default_rng(config.seed)
+    torch.manual_seed(config.seed)
+    sample_generator = torch.Generator().manual_seed(config.seed)
+
+    env = common.make_train_env(config, dataset)
+    eval_env = common.make_env(config.env_id, config.env_kwargs)  # never through SnapshotReset
+    space = env.action_space
+    assert isinstance(space, gym.spaces.Box), "TD3 needs a continuous (Box) action space"
+    obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))
+    low, high = space.low.astype(np.float32), space.high.astype(np.float32)
+
+    actor = Actor(obs_dim, act_dim, low, high).to(device)
+    qf1, qf2 = QNetwork(obs_dim, act_dim).to(device), QNetwork(obs_dim, act_dim).to(device)
+    actor_target = Actor(obs_dim, act_dim, low, high).to(device)
+    qf1_target, qf2_target = QNetwork(obs_dim, act_dim).to(device), QNetwork(obs_dim, act_dim).to(device)
+    actor_target.load_state_dict(actor.state_dict())
+    qf1_target.load_state_dict(qf1.state_dict())
+    qf2_target.load_state_dict(qf2.state_dict())
+    q_optimizer = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=config.learning_rate)
+    actor_optimizer = torch.optim.Adam(list(actor.parameters()), lr=config.learning_rate)
+    buffer = common.ReplayBuffer(min(config.buffer_size, config.total_timesteps), obs_dim, act_dim, config.device)
+    action_scale = actor.action_scale.cpu().numpy()
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return actor(torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0))[0].cpu().numpy()
+
+    start, wall_before = 0, 0.0
+    obs, _ = env.reset(seed=config.seed)
+    if resume and files.checkpoint.exists():
+        state = torch.load(files.checkpoint, weights_only=True)
+        for module, key in ((actor, "actor"), (qf1, "qf1"), (qf2, "qf2"), (actor_target, "actor_target"),
+                            (qf1_target, "qf1_target"), (qf2_target, "qf2_target"),
+                            (q_optimizer, "q_optimizer"), (actor_optimizer, "actor_optimizer")):  # fmt: skip
+            module.load_state_dict(state[key])
+        buffer.load_state_dict(state["buffer"])
+        common.set_numpy_rng_state(np_rng, state["numpy_rng"])
+        torch.set_rng_state(state["torch_rng"])
+        sample_generator.set_state(state["sample_rng"])
+        obs = common.load_env_state(env, state["env"])
+        start, wall_before = int(state["step"]), float(state["wall_time"])
+        files.drop_evaluations_after(start)
+    elif resume:
+        files.drop_evaluations_after(-1)
+    evaluated = set(files.evaluated_steps())
+
+    def checkpoint(step: int, wall_time: float) -> None:
+        common.save_atomic({
+            "step": step, "wall_time": wall_time,
+            "actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict(),
+            "actor_target": actor_target.state_dict(), "qf1_target": qf1_target.state_dict(),
+            "qf2_target": qf2_target.state_dict(), "q_optimizer": q_optimizer.state_dict(),
+            "actor_optimizer": actor_optimizer.state_dict(), "buffer": buffer.state_dict(),
+            "numpy_rng": common.numpy_rng_state(np_rng), "torch_rng": torch.get_rng_state(),
+            "sample_rng": sample_generator.get_state(), "env": common.env_state(env, obs),
+        }, files.checkpoint)  # fmt: skip
+
+    def run_evaluation(step: int, wall_time: float) -> None:
+        if step in evaluated:
+            return
+        returns, lengths = common.evaluate(act, eval_env, config.eval_episodes, seed=config.seed + 10_000 + step)
+        in_phase = bool(getattr(env, "in_phase", False))
+        files.log_evaluation(step, returns, lengths, wall_time, in_phase)
+        evaluated.add(step)
+        progress.last_eval = float(returns.mean())
+
+    progress = common.Progress(config.total_timesteps, start, f"td3 {config.method} {config.env_id}", config.progress)
+    clock = common.now() - wall_before  # now() - clock: the run's wall time, across resumes
+    resumed_at, shown = common.now(), start
+    for global_step in range(start, config.total_timesteps):
+        if global_step % config.eval_every == 0:
+            run_evaluation(global_step, common.now() - clock)
+        if global_step % config.checkpoint_every == 0 and global_step > start:
+            checkpoint(global_step, common.now() - clock)
+
+        if global_step < config.learning_starts:
+            action = np_rng.uniform(low, high).astype(np.float32)
+        else:
+            action = act(obs)
+            action = np.clip(action + np_rng.normal(0.0, action_scale * config.exploration_noise), low, high)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        if "episode" in info:
+            files.scalar("charts/episodic_return", float(info["episode"]["r"]), global_step)
+        if "phase_episode" in info:
+            files.scalar("charts/phase_episodic_return", float(info["phase_episode"]["r"]), global_step)
+        # Bootstrap through truncation: only a real termination stops the target.
+        buffer.add(obs, action, reward, next_obs, float(terminated))
+        obs = next_obs
+        if terminated or truncated:
+            obs, _ = env.reset()
+
+        if global_step >= config.learning_starts:
+            batch = buffer.sample(config.batch_size, sample_generator)
+            with torch.no_grad():
+                clipped_noise = (torch.randn_like(batch["actions"]) * config.policy_noise).clamp(
+                    -config.noise_clip, config.noise_clip
+                ) * actor_target.action_scale
+                next_actions = (actor_target(batch["next_obs"]) + clipped_noise).clamp(
+                    actor.action_bias - actor.action_scale, actor.action_bias + actor.action_scale
+                )
+                qf1_next = qf1_target(batch["next_obs"], next_actions)
+                qf2_next = qf2_target(batch["next_obs"], next_actions)
+                min_qf_next = torch.min(qf1_next, qf2_next).view(-1)
+                next_q = batch["rewards"] + (1 - batch["terminated"]) * config.gamma * min_qf_next
+            qf1_a = qf1(batch["obs"], batch["actions"]).view(-1)
+            qf2_a = qf2(batch["obs"], batch["actions"]).view(-1)
+            qf_loss = F.mse_loss(qf1_a, next_q) + F.mse_loss(qf2_a, next_q)
+            q_optimizer.zero_grad()
+            qf_loss.backward()
+            q_optimizer.step()
+
+            if global_step % config.policy_frequency == 0:
+                actor_loss = -qf1(batch["obs"], actor(batch["obs"])).mean()
+                actor_optimizer.zero_grad()
+                actor_loss.backward()
+                actor_optimizer.step()
+                with torch.no_grad():
+                    for net, target in ((actor, actor_target), (qf1, qf1_target), (qf2, qf2_target)):
+                        for param, target_param in zip(net.parameters(), target.parameters()):
+                            target_param.lerp_(param, config.tau)
+                if global_step % 1000 < config.policy_frequency:  # .item() syncs: rarely
+                    files.scalar("losses/actor_loss", actor_loss.item(), global_step)
+            if global_step % 1000 == 0:
+                files.scalar("losses/qf_loss", qf_loss.item(), global_step)
+        if (global_step + 1) % 100 == 0:
+            sps = (global_step + 1 - start) / max(common.now() - resumed_at, 1e-9)
+            progress.update(global_step + 1 - shown, sps=f"{sps:.0f}")
+            shown = global_step + 1
+            if (global_step + 1) % 1000 == 0:
+                files.scalar("charts/SPS", sps, global_step)
+
+    total = config.total_timesteps
+    if total % config.eval_every == 0:
+        run_evaluation(total, common.now() - clock)
+    checkpoint(total, common.now() - clock)
+    common.save_atomic({
+        "algorithm": "td3", "env_id": config.env_id, "env_kwargs": json.dumps(config.env_kwargs),
+        "obs_dim": obs_dim, "act_dim": act_dim, "low": torch.from_numpy(low), "high": torch.from_numpy(high),
+        "steps": total, "seed": config.seed,
+        "actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict(),
+    }, files.model)  # fmt: skip
+    progress.close()
+    files.close()
+    env.close()
+    eval_env.close()
+    return files.model
+
+
+def main(argv: list[str] | None = None) -> None:
+    from snapshotrl.algos.cli_args import parse_config
+
+    config, resume = parse_config(TD3Config, argv, __doc__)
+    train(config, resume=resume)
+
+
+if __name__ == "__main__":
+    main()
+

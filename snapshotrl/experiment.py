@@ -1,0 +1,77 @@
+"""One run: config -> teacher's snapshots -> training env -> algorithm -> curves on disk."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+
+from .dataset import SnapshotDataset, collect
+from .teachers import load_teacher
+from .wrappers import method_settings
+
+ALGORITHMS = ("td3",)
+
+
+def algorithm(name: str):
+    """(config class, train function) of an algorithm."""
+    if name == "td3":
+        from .algos import td3
+
+        return td3.TD3Config, td3.train
+    raise ValueError(f"unknown algorithm {name!r}; choose one of {', '.join(ALGORITHMS)}")
+
+
+def collection_seed(run_seed: int) -> int:
+    """The seed a run collects its teacher's snapshots with: a fresh dataset per run seed,
+    as the paper does, and never the seed the run itself trains with."""
+    return 1_000_000 + int(run_seed)
+
+
+def run_name(env_id: str, algo: str, method: str, seed: int) -> str:
+    return f"{env_id}__{algo}__{method}__seed{seed}"
+
+
+def prepare_snapshots(config: Any, teacher: str | None, snapshots: str | None, run_dir: Path,
+                      episodes: int = 10, every: int = 10) -> SnapshotDataset | None:  # fmt: skip
+    """The run's dataset: given (``snapshots``), kept from an earlier start, or collected now."""
+    settings = method_settings(config.method, config.clusters, config.truncate)
+    if settings is None or not settings["snapshots"]:
+        return None
+    if snapshots is not None:
+        return SnapshotDataset.load(snapshots)
+    kept = run_dir / "snapshots.npz"
+    if kept.exists():  # a resumed run keeps the dataset it started with
+        return SnapshotDataset.load(kept)
+    if teacher is None:
+        raise ValueError(f"method {config.method!r} needs --teacher or --snapshots")
+    loaded = load_teacher(teacher, env_id=config.env_id)
+    env = gym.make(config.env_id, **config.env_kwargs)
+    loaded.check_env(env)
+    dataset = collect(env, loaded.policy, episodes=episodes, every=every, value_fn=loaded.value,
+                      seed=collection_seed(config.seed))  # fmt: skip
+    dataset.metadata["collection"]["teacher"] = str(teacher)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    dataset.save(kept)
+    return dataset
+
+
+def run(algo: str, settings: dict[str, Any], *, teacher: str | None = None, snapshots: str | None = None,
+        out: str = "runs", resume: bool = False) -> Path:  # fmt: skip
+    """Train one run; its files go to ``out/<env>__<algo>__<method>__seed<seed>/``."""
+    config_type, train = algorithm(algo)
+    known = {f.name for f in dataclasses.fields(config_type)}
+    unknown = set(settings) - known
+    if unknown:
+        raise ValueError(f"{algo} has no settings {sorted(unknown)}")
+    config = config_type(**settings)
+    method_settings(config.method)  # an unknown method fails here
+    run_dir = Path(out) / run_name(config.env_id, algo, config.method, config.seed)
+    config = dataclasses.replace(config, out=str(run_dir))
+    dataset = prepare_snapshots(config, teacher, snapshots, run_dir)
+    if dataset is not None:
+        dataset.check_compatible(gym.make(config.env_id, **config.env_kwargs))
+    train(config, dataset, resume=resume)
+    return run_dir

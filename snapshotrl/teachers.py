@@ -1,0 +1,256 @@
+"""Teachers: a deterministic ``policy(obs)`` and a ``value(obs)``, from wherever they were trained.
+
+>>> teacher = load_teacher("builtin", env_id="Hopper-v4")   # doctest: +SKIP
+>>> action, value = teacher.policy(obs), teacher.value(obs)  # doctest: +SKIP
+
+Sources ``load_teacher`` understands:
+
+* ``builtin``: the TD3 teachers shipped in this package (Hopper-v4, Walker2d-v4,
+  HalfCheetah-v4), trained with ``snapshotrl teacher train``; their cards say how well.
+* a path to a model written by our trainers (``model.pt``);
+* a CleanRL ``.cleanrl_model`` file (TD3: a torch-saved tuple of the actor's, qf1's and qf2's
+  state dicts), from a path or from the Hugging Face hub as ``hf://<org>/<repo>`` (e.g.
+  ``hf://cleanrl/Hopper-v4-td3_continuous_action-seed1``); always read with
+  ``torch.load(weights_only=True)``, so the file cannot run code;
+* a Stable-Baselines3 ``.zip`` (TD3, SAC or PPO), read by Stable-Baselines3's own loader
+  (which unpickles parts of the file: load only zips you trust).
+
+Values follow DESIGN.md: TD3 Q1(s, pi(s)); SAC Q(s, a ~ pi(s)) (the minimum of its critics);
+PPO V(s).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from .errors import SnapshotError
+
+__all__ = ["Teacher", "TeacherError", "builtin_teachers", "evaluate_teacher", "load_teacher", "write_card"]
+
+BUILTIN_ENVS = ("Hopper-v4", "Walker2d-v4", "HalfCheetah-v4")
+
+
+class TeacherError(SnapshotError, ValueError):
+    """A teacher file is missing, corrupt, for another env, or of an unknown kind."""
+
+
+@dataclass
+class Teacher:
+    """A teacher for one env: ``policy(obs)`` (deterministic) and ``value(obs)``."""
+
+    env_id: str | None
+    algorithm: str
+    obs_dim: int
+    act_dim: int
+    policy: Callable[[np.ndarray], np.ndarray]
+    value: Callable[[np.ndarray], float]
+    source: str
+    card: dict[str, Any] = field(default_factory=dict)
+
+    def check_env(self, env: gym.Env) -> None:
+        """Refuse an env whose observation or action shape this teacher was not made for."""
+        obs_dim = int(np.prod(env.observation_space.shape))
+        act_dim = int(np.prod(env.action_space.shape or (1,)))
+        if (obs_dim, act_dim) != (self.obs_dim, self.act_dim):
+            raise TeacherError(
+                f"the teacher {self.source} is for observations of size {self.obs_dim} and actions "
+                f"of size {self.act_dim} ({self.env_id or 'env unknown'}); this env has "
+                f"{obs_dim} and {act_dim}"
+            )
+
+
+def _mlp_actor(state: dict[str, torch.Tensor]) -> Callable[[torch.Tensor], torch.Tensor]:
+    """CleanRL's TD3 actor (fc1, fc2, fc_mu, tanh, action_scale/bias) from a state dict."""
+    from .algos.td3 import Actor
+
+    obs_dim, act_dim = state["fc1.weight"].shape[1], state["fc_mu.weight"].shape[0]
+    scale, bias = state["action_scale"].numpy(), state["action_bias"].numpy()
+    actor = Actor(obs_dim, act_dim, bias - scale, bias + scale)
+    actor.load_state_dict(state)
+    return actor.eval()
+
+
+def _td3_teacher(actor_state, qf1_state, env_id, source, card=None) -> Teacher:
+    from .algos.td3 import QNetwork
+
+    actor = _mlp_actor(actor_state)
+    obs_dim, act_dim = actor.fc1.in_features, actor.fc_mu.out_features
+    qf1 = QNetwork(obs_dim, act_dim)
+    qf1.load_state_dict(qf1_state)
+    qf1.eval()
+
+    @torch.no_grad()
+    def policy(obs: np.ndarray) -> np.ndarray:
+        return actor(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[0].numpy()
+
+    @torch.no_grad()
+    def value(obs: np.ndarray) -> float:
+        x = torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1)
+        return float(qf1(x, actor(x))[0, 0])
+
+    return Teacher(env_id, "td3", obs_dim, act_dim, policy, value, source, card or {})
+
+
+def _load_own(path: Path) -> Teacher:
+    try:
+        state = torch.load(path, weights_only=True, map_location="cpu")
+        algorithm = state["algorithm"]
+        card_path = path.with_suffix(".json")
+        card = json.loads(card_path.read_text()) if card_path.exists() else {}
+        if algorithm == "td3":
+            return _td3_teacher(state["actor"], state["qf1"], state["env_id"], str(path), card)
+    except TeacherError:
+        raise
+    except Exception as error:
+        raise TeacherError(f"{path} is not a readable snapshotrl model ({type(error).__name__}: {error})") from None
+    raise TeacherError(f"{path}: teachers trained with {algorithm!r} cannot be loaded yet")
+
+
+def _load_cleanrl(path: Path, env_id: str | None) -> Teacher:
+    try:
+        saved = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as error:
+        raise TeacherError(f"{path} is not a readable CleanRL model ({type(error).__name__}: {error})") from None
+    if isinstance(saved, (tuple, list)) and len(saved) == 3 and all(isinstance(s, dict) for s in saved):
+        actor_state, qf1_state, _ = saved  # td3_continuous_action: (actor, qf1, qf2)
+        if "fc_mu.weight" in actor_state and "fc3.weight" in qf1_state:
+            try:
+                return _td3_teacher(actor_state, qf1_state, env_id, str(path))
+            except Exception as error:
+                raise TeacherError(f"{path}: the TD3 networks do not load ({error})") from None
+    raise TeacherError(f"{path}: not a CleanRL TD3 model (expected a tuple of actor, qf1, qf2 state dicts)")
+
+
+def _load_sb3(path: Path, env_id: str | None) -> Teacher:
+    try:
+        import stable_baselines3 as sb3
+    except ImportError:
+        raise TeacherError("loading a Stable-Baselines3 .zip needs stable-baselines3 installed") from None
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+        name = str(data.get("policy_class", {}).get("__module__", ""))  # e.g. stable_baselines3.td3.policies
+    except Exception as error:
+        raise TeacherError(f"{path} is not a readable Stable-Baselines3 model ({error})") from None
+    kind = next((k for k in ("td3", "sac", "ppo") if f".{k}." in name or name.endswith(f".{k}")), None)
+    if kind is None:
+        raise TeacherError(f"{path}: only TD3, SAC and PPO Stable-Baselines3 models are supported ({name})")
+    model = getattr(sb3, kind.upper()).load(path, device="cpu")
+    policy_net = model.policy
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        return model.predict(obs, deterministic=True)[0]
+
+    @torch.no_grad()
+    def value(obs: np.ndarray) -> float:
+        x, _ = policy_net.obs_to_tensor(obs)
+        if kind == "ppo":
+            return float(policy_net.predict_values(x)[0, 0])
+        if kind == "td3":
+            return float(policy_net.critic(x, policy_net.actor(x))[0][0, 0])
+        action = policy_net.actor.action_log_prob(x)[0]  # SAC: a ~ pi(s)
+        return float(torch.min(*policy_net.critic(x, action))[0, 0])
+
+    obs_dim = int(np.prod(model.observation_space.shape))
+    act_dim = int(np.prod(model.action_space.shape or (1,)))
+    return Teacher(env_id, kind, obs_dim, act_dim, policy, value, str(path))
+
+
+def _hub_file(source: str) -> Path:
+    """Download (or find in the local cache) a CleanRL model on the Hugging Face hub."""
+    repo = source[len("hf://"):].strip("/")
+    if repo.count("/") != 1:
+        raise TeacherError(f"{source}: expected hf://<org>/<repo>")
+    try:
+        from huggingface_hub import hf_hub_download
+    except ImportError:
+        raise TeacherError("hf:// teachers need huggingface_hub installed (pip install huggingface_hub)") from None
+    # CleanRL names its repos <env>-<exp_name>-seed<n> and the file <exp_name>.cleanrl_model.
+    name = repo.split("/")[1]
+    parts = name.split("-")
+    exp_name = "-".join(parts[2:-1]) if len(parts) >= 4 else name
+    try:
+        return Path(hf_hub_download(repo_id=repo, filename=f"{exp_name}.cleanrl_model"))
+    except Exception as error:
+        raise TeacherError(f"could not fetch {source} ({type(error).__name__}: {error}); "
+                           "without network access, download it elsewhere and pass the file's path") from None  # fmt: skip
+
+
+def _env_from_repo(source: str) -> str | None:
+    name = source.rstrip("/").split("/")[-1]
+    parts = name.split("-")
+    return "-".join(parts[:2]) if len(parts) >= 2 and parts[1].startswith("v") else None
+
+
+def builtin_teachers() -> dict[str, Path]:
+    """Env id -> shipped model file."""
+    folder = resources.files("snapshotrl") / "builtin_teachers"
+    found = {}
+    for env_id in BUILTIN_ENVS:
+        path = Path(str(folder / f"{env_id}-td3.pt"))
+        if path.exists():
+            found[env_id] = path
+    return found
+
+
+def load_teacher(source: str | os.PathLike, env_id: str | None = None) -> Teacher:
+    """A teacher from ``builtin``, our ``model.pt``, a CleanRL file or ``hf://`` repo, or an SB3 zip.
+
+    Raises:
+        TeacherError: unknown source, unreadable file, or (with ``env_id``) a teacher for another env.
+    """
+    text = str(source)
+    if text == "builtin":
+        shipped = builtin_teachers()
+        if env_id not in shipped:
+            raise TeacherError(f"no built-in teacher for {env_id}; built-in: {', '.join(shipped) or 'none'}")
+        teacher = _load_own(shipped[env_id])
+    elif text.startswith("hf://"):
+        teacher = _load_cleanrl(_hub_file(text), env_id or _env_from_repo(text))
+        teacher.source = text
+    else:
+        path = Path(text)
+        if not path.is_file():
+            raise TeacherError(f"no teacher file at {path}")
+        if path.suffix == ".zip":
+            teacher = _load_sb3(path, env_id)
+        elif path.suffix == ".cleanrl_model":
+            teacher = _load_cleanrl(path, env_id)
+        else:
+            teacher = _load_own(path)
+    if env_id is not None and teacher.env_id is not None and teacher.env_id != env_id:
+        raise TeacherError(f"the teacher {teacher.source} was trained on {teacher.env_id}, not {env_id}")
+    if env_id is not None:
+        teacher.env_id = env_id
+    return teacher
+
+
+def evaluate_teacher(teacher: Teacher, episodes: int = 10, seed: int = 0) -> tuple[float, float]:
+    """Mean and standard deviation of the return over ``episodes`` deterministic episodes."""
+    from .algos.common import evaluate, make_env
+
+    env = make_env(teacher.env_id)
+    teacher.check_env(env)
+    returns, _ = evaluate(teacher.policy, env, episodes, seed)
+    env.close()
+    return float(returns.mean()), float(returns.std())
+
+
+def write_card(model_path: Path, teacher: Teacher, steps: int, seed: int, episodes: int = 10) -> dict[str, Any]:
+    """Evaluate the teacher and write its card (JSON) next to the model."""
+    mean, std = evaluate_teacher(teacher, episodes)
+    card = {"env_id": teacher.env_id, "algorithm": teacher.algorithm, "steps": steps, "seed": seed,
+            "eval_episodes": episodes, "eval_return_mean": round(mean, 2), "eval_return_std": round(std, 2)}  # fmt: skip
+    model_path.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
+    return card

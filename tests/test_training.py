@@ -1,0 +1,133 @@
+"""TD3 runs for every method, writes its files, and resumes after a crash as if never stopped."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+import snapshotrl  # noqa: E402
+from snapshotrl.algos import common, td3  # noqa: E402
+from snapshotrl.cli import main  # noqa: E402
+from snapshotrl.demo import LinearPolicy  # noqa: E402
+from snapshotrl.experiment import run  # noqa: E402
+
+TINY = {"total_timesteps": 900, "learning_starts": 300, "eval_every": 300, "checkpoint_every": 300,
+        "batch_size": 32, "phase_steps": 450, "progress": False, "threads": 1}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def teacher_data(tmp_path_factory):
+    env = gym.make("Hopper-v4")
+    ds = snapshotrl.collect(env, LinearPolicy(env), episodes=3, every=5, value_fn=lambda o: float(o[0]))
+    path = tmp_path_factory.mktemp("ds") / "hopper.npz"
+    ds.save(path)
+    return path
+
+
+def rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("method", snapshotrl.METHODS)
+def test_every_method_runs_and_writes_its_files(tmp_path, teacher_data, method):
+    run_dir = run("td3", {"env_id": "Hopper-v4", "method": method, "truncate": 20, **TINY},
+                  snapshots=str(teacher_data), out=str(tmp_path))  # fmt: skip
+    assert run_dir.name == f"Hopper-v4__td3__{method}__seed1"
+    for name in ("config.json", "versions.json", "evaluations.csv", "checkpoint.pt", "model.pt"):
+        assert (run_dir / name).exists(), name
+    table = rows(run_dir / "evaluations.csv")
+    assert [int(r["step"]) for r in table] == [0, 300, 600, 900]
+    assert all(len(r["episode_lengths"].split(";")) == 3 for r in table)
+    in_phase = [r["in_phase"] for r in table]
+    assert in_phase == (["0"] * 4 if method == "baseline" else ["1", "1", "0", "0"])
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["method"] == method and config["algorithm"] == "td3"
+    assert json.loads((run_dir / "versions.json").read_text())["mujoco"]
+
+
+def test_a_resumed_run_is_the_run_that_was_never_stopped(tmp_path, teacher_data, monkeypatch):
+    ds = snapshotrl.SnapshotDataset.load(teacher_data)
+    settings = {"env_id": "Hopper-v4", "method": "s3rl", "truncate": 20, **TINY}
+    whole = td3.train(td3.TD3Config(**settings, out=str(tmp_path / "whole")), ds)
+
+    crash_seed = 1 + 10_000 + 900  # the evaluation at step 900: after the checkpoint at 600
+    real_evaluate = common.evaluate
+
+    def crashing_evaluate(policy, env, episodes, seed):
+        if seed == crash_seed:
+            raise KeyboardInterrupt("killed")
+        return real_evaluate(policy, env, episodes, seed)
+
+    monkeypatch.setattr(common, "evaluate", crashing_evaluate)
+    config = td3.TD3Config(**settings, out=str(tmp_path / "resumed"))
+    with pytest.raises(KeyboardInterrupt):
+        td3.train(config, ds)
+    monkeypatch.setattr(common, "evaluate", real_evaluate)
+    (tmp_path / "resumed" / "evaluations.csv").open("a").write("700,1,1,1,1,1,1\n")  # a row after the checkpoint
+    with pytest.raises(FileExistsError, match="--resume"):
+        td3.train(config, ds)
+    td3.train(config, ds, resume=True)
+
+    a, b = rows(whole.parent / "evaluations.csv"), rows(tmp_path / "resumed" / "evaluations.csv")
+    assert [r["step"] for r in b] == ["0", "300", "600", "900"]  # none lost, none twice
+    for x, y in zip(a, b):
+        assert (x["returns"], x["episode_lengths"]) == (y["returns"], y["episode_lengths"])
+
+
+def test_resume_refuses_changed_settings(tmp_path):
+    settings = {"env_id": "Hopper-v4", **TINY, "total_timesteps": 300}
+    td3.train(td3.TD3Config(**settings, out=str(tmp_path)))
+    with pytest.raises(ValueError, match="learning_rate"):
+        td3.train(td3.TD3Config(**settings, learning_rate=1e-3, out=str(tmp_path)), resume=True)
+
+
+def test_methods_with_snapshots_need_them(tmp_path):
+    with pytest.raises(ValueError, match="needs --teacher or --snapshots"):
+        run("td3", {"env_id": "Hopper-v4", "method": "s3rl", **TINY}, out=str(tmp_path))
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["train", "--env", "NoSuchEnv-v9", "--method", "baseline"], "NoSuchEnv"),
+        (["train", "--env", "Hopper-v4", "--method", "magic"], "unknown method 'magic'"),
+        (["train", "--env", "Walker2d-v4", "--teacher", "{model}"], "trained on Hopper-v4, not Walker2d-v4"),
+        (["train", "--env", "Hopper-v4", "--teacher", "{garbage}"], "not a readable snapshotrl model"),
+        (["collect", "--env", "Hopper-v4", "--teacher", "{garbage}", "--out", "{tmp}/x.npz"], "not a readable"),
+    ],
+)
+def test_cli_errors_are_one_line(tmp_path, capsys, argv, message):
+    model = td3.train(td3.TD3Config(**{**TINY, "total_timesteps": 300}, out=str(tmp_path / "t")))
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"\x00" * 64)
+    argv = [a.format(model=model, garbage=garbage, tmp=tmp_path) for a in argv]
+    assert main([*argv, "--out", str(tmp_path / "runs")] if argv[0] == "train" else argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("flag", ["--total-timesteps=0", "--total-timesteps=-5", "--eval-every=0"])
+def test_cli_refuses_non_positive_counts(capsys, flag):
+    with pytest.raises(SystemExit) as exit_:
+        main(["train", "--env", "Hopper-v4", flag])
+    assert exit_.value.code == 2 and "positive integer" in capsys.readouterr().err
+
+
+def test_cli_collect_and_teacher_train(tmp_path, capsys):
+    teacher_dir = tmp_path / "teacher"
+    assert main(["teacher", "train", "--env", "Hopper-v4", "--total-timesteps", "300", "--learning-starts", "200",
+                 "--eval-every", "300", "--no-progress", "--out", str(teacher_dir)]) == 0  # fmt: skip
+    card = json.loads((teacher_dir / "model.json").read_text())
+    assert card["env_id"] == "Hopper-v4" and card["eval_episodes"] == 10 and card["steps"] == 300
+    out = tmp_path / "ds.npz"
+    assert main(["collect", "--env", "Hopper-v4", "--teacher", str(teacher_dir / "model.pt"), "--episodes", "2",
+                 "--out", str(out)]) == 0  # fmt: skip
+    ds = snapshotrl.SnapshotDataset.load(out)
+    assert ds.values is not None and np.isfinite(ds.values).all()
+    assert ds.metadata["collection"]["teacher"] == str(teacher_dir / "model.pt")

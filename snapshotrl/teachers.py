@@ -34,7 +34,8 @@ import torch
 
 from .errors import SnapshotError
 
-__all__ = ["Teacher", "TeacherError", "builtin_teachers", "evaluate_teacher", "load_teacher", "write_card"]
+__all__ = ["Teacher", "TeacherError", "builtin_teachers", "evaluate_teacher", "export_checkpoint", "load_teacher",
+           "write_card"]
 
 BUILTIN_ENVS = ("Hopper-v4", "Walker2d-v4", "HalfCheetah-v4")
 
@@ -245,6 +246,25 @@ def evaluate_teacher(teacher: Teacher, episodes: int = 10, seed: int = 0) -> tup
     returns, _ = evaluate(teacher.policy, env, episodes, seed)
     env.close()
     return float(returns.mean()), float(returns.std())
+
+
+def export_checkpoint(run_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
+    """Turn a TD3 run's latest checkpoint into a teacher model file (for a run still going)."""
+    run_dir, out = Path(run_dir), Path(out)
+    state = torch.load(run_dir / "checkpoint.pt", weights_only=True, map_location="cpu")
+    config = json.loads((run_dir / "config.json").read_text())
+    if config.get("algorithm") != "td3":
+        raise TeacherError(f"{run_dir}: only TD3 checkpoints can be exported so far")
+    modules = state["modules"]
+    actor = modules["actor"]
+    scale, bias = actor["action_scale"], actor["action_bias"]
+    model = {"algorithm": "td3", "env_id": config["env_id"], "env_kwargs": json.dumps(config["env_kwargs"]),
+             "obs_dim": int(actor["fc1.weight"].shape[1]), "act_dim": int(actor["fc_mu.weight"].shape[0]),
+             "low": bias - scale, "high": bias + scale, "steps": int(state["step"]), "seed": int(config["seed"]),
+             "actor": actor, "qf1": modules["qf1"], "qf2": modules["qf2"]}  # fmt: skip
+    out.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(model, out)
+    return out
 
 
 def write_card(model_path: Path, teacher: Teacher, steps: int, seed: int, episodes: int = 10) -> dict[str, Any]:

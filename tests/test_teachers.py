@@ -120,3 +120,17 @@ def test_unknown_sources():
         load_teacher("builtin", env_id="Ant-v4")
     with pytest.raises(TeacherError, match="hf://<org>/<repo>"):
         load_teacher("hf://just-a-name")
+
+
+def test_export_a_running_checkpoint(tmp_path):
+    from snapshotrl.algos.td3 import TD3Config, train
+    from snapshotrl.teachers import export_checkpoint
+
+    config = TD3Config(total_timesteps=400, learning_starts=200, eval_every=200, checkpoint_every=200,
+                       batch_size=32, out=str(tmp_path / "run"), progress=False)  # fmt: skip
+    model = train(config)
+    exported = export_checkpoint(tmp_path / "run", tmp_path / "exported.pt")
+    a, b = load_teacher(model, env_id="Hopper-v4"), load_teacher(exported, env_id="Hopper-v4")
+    obs = np.linspace(-1, 1, 11)
+    assert np.array_equal(a.policy(obs), b.policy(obs)) and a.value(obs) == b.value(obs)
+    assert torch.load(exported, weights_only=True)["steps"] == 400

@@ -294,3 +294,82 @@ class Progress:
 def now() -> float:
     return time.perf_counter()
 
+
+
+# --------------------------------------------------------------------------------------
+# Checkpoints of a whole run
+
+
+class Checkpointer:
+    """Saves and restores everything a run needs to go on as if it had never stopped.
+
+    ``modules`` are the networks and optimizers (anything with ``state_dict``); the numpy and
+    torch generators, the replay buffer (if any) and the training env's exact state go too.
+    """
+
+    def __init__(self, files: RunFiles, modules: dict[str, Any], np_rng: np.random.Generator,
+                 generator: torch.Generator, buffer: ReplayBuffer | None = None,
+                 extra: Callable[[], dict[str, Any]] | None = None) -> None:  # fmt: skip
+        self.files, self.modules, self.np_rng = files, modules, np_rng
+        self.generator, self.buffer, self.extra = generator, buffer, extra
+
+    def save(self, step: int, wall_time: float, env: gym.Env, obs: np.ndarray) -> None:
+        state = {
+            "step": step, "wall_time": wall_time,
+            "modules": {name: m.state_dict() for name, m in self.modules.items()},
+            "numpy_rng": numpy_rng_state(self.np_rng), "torch_rng": torch.get_rng_state(),
+            "generator": self.generator.get_state(), "env": env_state(env, obs),
+            "buffer": self.buffer.state_dict() if self.buffer is not None else None,
+            "extra": self.extra() if self.extra is not None else None,
+        }  # fmt: skip
+        save_atomic(state, self.files.checkpoint)
+
+    def load(self, env: gym.Env) -> tuple[int, float, np.ndarray, Any]:
+        """(step, wall time, observation, extra) of the checkpoint, now restored."""
+        state = torch.load(self.files.checkpoint, weights_only=True)
+        for name, module in self.modules.items():
+            module.load_state_dict(state["modules"][name])
+        if self.buffer is not None:
+            self.buffer.load_state_dict(state["buffer"])
+        set_numpy_rng_state(self.np_rng, state["numpy_rng"])
+        torch.set_rng_state(state["torch_rng"])
+        self.generator.set_state(state["generator"])
+        obs = load_env_state(env, state["env"])
+        return int(state["step"]), float(state["wall_time"]), obs, state["extra"]
+
+
+class Evaluations:
+    """Evaluation every ``eval_every`` steps on the unchanged env, each step at most once."""
+
+    def __init__(self, files: RunFiles, config: Any, policy: Callable[[np.ndarray], np.ndarray],
+                 train_env: gym.Env, progress: Progress) -> None:  # fmt: skip
+        self.files, self.config, self.policy = files, config, policy
+        self.env = make_env(config.env_id, config.env_kwargs)  # never through SnapshotReset
+        self.train_env, self.progress = train_env, progress
+        self.done = set(files.evaluated_steps())
+
+    def __call__(self, step: int, wall_time: float) -> None:
+        if step % self.config.eval_every or step in self.done:
+            return
+        # The seeds depend on the step only, so a resumed run evaluates exactly as a whole one.
+        returns, lengths = evaluate(self.policy, self.env, self.config.eval_episodes,
+                                    seed=self.config.seed + 10_000 + step)  # fmt: skip
+        in_phase = bool(getattr(self.train_env, "in_phase", False))
+        self.files.log_evaluation(step, returns, lengths, wall_time, in_phase)
+        self.done.add(step)
+        self.progress.last_eval = float(returns.mean())
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def start_run(files: RunFiles, checkpointer: Checkpointer, env: gym.Env, seed: int, resume: bool):
+    """(first step, wall time so far, observation, extra): fresh, or from the checkpoint."""
+    if resume and files.checkpoint.exists():
+        step, wall_time, obs, extra = checkpointer.load(env)
+        files.drop_evaluations_after(step)
+        return step, wall_time, obs, extra
+    if resume:
+        files.drop_evaluations_after(-1)
+    obs, _ = env.reset(seed=seed)
+    return 0, 0.0, obs, None

@@ -121,7 +121,6 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
     sample_generator = torch.Generator().manual_seed(config.seed)
 
     env = common.make_train_env(config, dataset)
-    eval_env = common.make_env(config.env_id, config.env_kwargs)  # never through SnapshotReset
     space = env.action_space
     assert isinstance(space, gym.spaces.Box), "TD3 needs a continuous (Box) action space"
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))
@@ -143,53 +142,18 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
         with torch.no_grad():
             return actor(torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0))[0].cpu().numpy()
 
-    start, wall_before = 0, 0.0
-    obs, _ = env.reset(seed=config.seed)
-    if resume and files.checkpoint.exists():
-        state = torch.load(files.checkpoint, weights_only=True)
-        for module, key in ((actor, "actor"), (qf1, "qf1"), (qf2, "qf2"), (actor_target, "actor_target"),
-                            (qf1_target, "qf1_target"), (qf2_target, "qf2_target"),
-                            (q_optimizer, "q_optimizer"), (actor_optimizer, "actor_optimizer")):  # fmt: skip
-            module.load_state_dict(state[key])
-        buffer.load_state_dict(state["buffer"])
-        common.set_numpy_rng_state(np_rng, state["numpy_rng"])
-        torch.set_rng_state(state["torch_rng"])
-        sample_generator.set_state(state["sample_rng"])
-        obs = common.load_env_state(env, state["env"])
-        start, wall_before = int(state["step"]), float(state["wall_time"])
-        files.drop_evaluations_after(start)
-    elif resume:
-        files.drop_evaluations_after(-1)
-    evaluated = set(files.evaluated_steps())
-
-    def checkpoint(step: int, wall_time: float) -> None:
-        common.save_atomic({
-            "step": step, "wall_time": wall_time,
-            "actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict(),
-            "actor_target": actor_target.state_dict(), "qf1_target": qf1_target.state_dict(),
-            "qf2_target": qf2_target.state_dict(), "q_optimizer": q_optimizer.state_dict(),
-            "actor_optimizer": actor_optimizer.state_dict(), "buffer": buffer.state_dict(),
-            "numpy_rng": common.numpy_rng_state(np_rng), "torch_rng": torch.get_rng_state(),
-            "sample_rng": sample_generator.get_state(), "env": common.env_state(env, obs),
-        }, files.checkpoint)  # fmt: skip
-
-    def run_evaluation(step: int, wall_time: float) -> None:
-        if step in evaluated:
-            return
-        returns, lengths = common.evaluate(act, eval_env, config.eval_episodes, seed=config.seed + 10_000 + step)
-        in_phase = bool(getattr(env, "in_phase", False))
-        files.log_evaluation(step, returns, lengths, wall_time, in_phase)
-        evaluated.add(step)
-        progress.last_eval = float(returns.mean())
-
+    modules = {"actor": actor, "qf1": qf1, "qf2": qf2, "actor_target": actor_target, "qf1_target": qf1_target,
+               "qf2_target": qf2_target, "q_optimizer": q_optimizer, "actor_optimizer": actor_optimizer}
+    checkpointer = common.Checkpointer(files, modules, np_rng, sample_generator, buffer)
+    start, wall_before, obs, _ = common.start_run(files, checkpointer, env, config.seed, resume)
     progress = common.Progress(config.total_timesteps, start, f"td3 {config.method} {config.env_id}", config.progress)
+    evaluations = common.Evaluations(files, config, act, env, progress)
     clock = common.now() - wall_before  # now() - clock: the run's wall time, across resumes
     resumed_at, shown = common.now(), start
     for global_step in range(start, config.total_timesteps):
-        if global_step % config.eval_every == 0:
-            run_evaluation(global_step, common.now() - clock)
+        evaluations(global_step, common.now() - clock)
         if global_step % config.checkpoint_every == 0 and global_step > start:
-            checkpoint(global_step, common.now() - clock)
+            checkpointer.save(global_step, common.now() - clock, env, obs)
 
         if global_step < config.learning_starts:
             action = np_rng.uniform(low, high).astype(np.float32)
@@ -248,9 +212,8 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
                 files.scalar("charts/SPS", sps, global_step)
 
     total = config.total_timesteps
-    if total % config.eval_every == 0:
-        run_evaluation(total, common.now() - clock)
-    checkpoint(total, common.now() - clock)
+    evaluations(total, common.now() - clock)
+    checkpointer.save(total, common.now() - clock, env, obs)
     common.save_atomic({
         "algorithm": "td3", "env_id": config.env_id, "env_kwargs": json.dumps(config.env_kwargs),
         "obs_dim": obs_dim, "act_dim": act_dim, "low": torch.from_numpy(low), "high": torch.from_numpy(high),
@@ -258,9 +221,9 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
         "actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict(),
     }, files.model)  # fmt: skip
     progress.close()
+    evaluations.close()
     files.close()
     env.close()
-    eval_env.close()
     return files.model
 
 

@@ -12,7 +12,7 @@ from .dataset import SnapshotDataset, collect
 from .teachers import load_teacher
 from .wrappers import method_settings
 
-ALGORITHMS = ("td3",)
+ALGORITHMS = ("td3", "sac")
 
 
 def algorithm(name: str):
@@ -21,6 +21,10 @@ def algorithm(name: str):
         from .algos import td3
 
         return td3.TD3Config, td3.train
+    if name == "sac":
+        from .algos import sac
+
+        return sac.SACConfig, sac.train
     raise ValueError(f"unknown algorithm {name!r}; choose one of {', '.join(ALGORITHMS)}")
 
 

@@ -101,6 +101,34 @@ def _td3_teacher(actor_state, qf1_state, env_id, source, card=None) -> Teacher:
     return Teacher(env_id, "td3", obs_dim, act_dim, policy, value, source, card or {})
 
 
+def _sac_teacher(actor_state, qf1_state, qf2_state, env_id, source, card=None) -> Teacher:
+    from .algos.sac import Actor, SoftQNetwork
+
+    obs_dim, act_dim = actor_state["fc1.weight"].shape[1], actor_state["fc_mean.weight"].shape[0]
+    scale, bias = actor_state["action_scale"].numpy(), actor_state["action_bias"].numpy()
+    actor = Actor(obs_dim, act_dim, bias - scale, bias + scale)
+    actor.load_state_dict(actor_state)
+    critics = [SoftQNetwork(obs_dim, act_dim), SoftQNetwork(obs_dim, act_dim)]
+    for critic, state in zip(critics, (qf1_state, qf2_state)):
+        critic.load_state_dict(state)
+        critic.eval()
+    noise = torch.Generator().manual_seed(0)  # value() samples a ~ pi(s): reproducibly
+
+    @torch.no_grad()
+    def policy(obs: np.ndarray) -> np.ndarray:
+        return actor.get_action(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[2][0].numpy()
+
+    @torch.no_grad()
+    def value(obs: np.ndarray) -> float:
+        x = torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1)
+        mean, log_std = actor(x)
+        sample = mean + log_std.exp() * torch.randn(mean.shape, generator=noise)
+        action = torch.tanh(sample) * actor.action_scale + actor.action_bias
+        return float(torch.min(critics[0](x, action), critics[1](x, action))[0, 0])
+
+    return Teacher(env_id, "sac", obs_dim, act_dim, policy, value, source, card or {})
+
+
 def _load_own(path: Path) -> Teacher:
     try:
         state = torch.load(path, weights_only=True, map_location="cpu")
@@ -109,6 +137,8 @@ def _load_own(path: Path) -> Teacher:
         card = json.loads(card_path.read_text()) if card_path.exists() else {}
         if algorithm == "td3":
             return _td3_teacher(state["actor"], state["qf1"], state["env_id"], str(path), card)
+        if algorithm == "sac":
+            return _sac_teacher(state["actor"], state["qf1"], state["qf2"], state["env_id"], str(path), card)
     except TeacherError:
         raise
     except Exception as error:

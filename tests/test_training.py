@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("torch")
 import snapshotrl  # noqa: E402
-from snapshotrl.algos import common, td3  # noqa: E402
+from snapshotrl.algos import common, sac, td3  # noqa: E402
 from snapshotrl.cli import main  # noqa: E402
 from snapshotrl.demo import LinearPolicy  # noqa: E402
 from snapshotrl.experiment import run  # noqa: E402
@@ -51,10 +51,12 @@ def test_every_method_runs_and_writes_its_files(tmp_path, teacher_data, method):
     assert json.loads((run_dir / "versions.json").read_text())["mujoco"]
 
 
-def test_a_resumed_run_is_the_run_that_was_never_stopped(tmp_path, teacher_data, monkeypatch):
+@pytest.mark.parametrize("algo", [td3, sac], ids=["td3", "sac"])
+def test_a_resumed_run_is_the_run_that_was_never_stopped(tmp_path, teacher_data, monkeypatch, algo):
     ds = snapshotrl.SnapshotDataset.load(teacher_data)
     settings = {"env_id": "Hopper-v4", "method": "s3rl", "truncate": 20, **TINY}
-    whole = td3.train(td3.TD3Config(**settings, out=str(tmp_path / "whole")), ds)
+    config_type = algo.TD3Config if algo is td3 else algo.SACConfig
+    whole = algo.train(config_type(**settings, out=str(tmp_path / "whole")), ds)
 
     crash_seed = 1 + 10_000 + 900  # the evaluation at step 900: after the checkpoint at 600
     real_evaluate = common.evaluate
@@ -65,14 +67,14 @@ def test_a_resumed_run_is_the_run_that_was_never_stopped(tmp_path, teacher_data,
         return real_evaluate(policy, env, episodes, seed)
 
     monkeypatch.setattr(common, "evaluate", crashing_evaluate)
-    config = td3.TD3Config(**settings, out=str(tmp_path / "resumed"))
+    config = config_type(**settings, out=str(tmp_path / "resumed"))
     with pytest.raises(KeyboardInterrupt):
-        td3.train(config, ds)
+        algo.train(config, ds)
     monkeypatch.setattr(common, "evaluate", real_evaluate)
     (tmp_path / "resumed" / "evaluations.csv").open("a").write("700,1,1,1,1,1,1\n")  # a row after the checkpoint
     with pytest.raises(FileExistsError, match="--resume"):
-        td3.train(config, ds)
-    td3.train(config, ds, resume=True)
+        algo.train(config, ds)
+    algo.train(config, ds, resume=True)
 
     a, b = rows(whole.parent / "evaluations.csv"), rows(tmp_path / "resumed" / "evaluations.csv")
     assert [r["step"] for r in b] == ["0", "300", "600", "900"]  # none lost, none twice
@@ -131,3 +133,14 @@ def test_cli_collect_and_teacher_train(tmp_path, capsys):
     ds = snapshotrl.SnapshotDataset.load(out)
     assert ds.values is not None and np.isfinite(ds.values).all()
     assert ds.metadata["collection"]["teacher"] == str(teacher_dir / "model.pt")
+
+
+def test_sac_runs_and_its_model_is_a_teacher(tmp_path):
+    from snapshotrl.teachers import load_teacher
+
+    model = sac.train(sac.SACConfig(env_id="Pendulum-v1", **{**TINY, "total_timesteps": 600}, out=str(tmp_path)))
+    assert [int(r["step"]) for r in rows(tmp_path / "evaluations.csv")] == [0, 300, 600]
+    teacher = load_teacher(model, env_id="Pendulum-v1")
+    obs = np.array([1.0, 0.0, 0.0])
+    assert teacher.algorithm == "sac" and np.array_equal(teacher.policy(obs), teacher.policy(obs))
+    assert np.isfinite(teacher.value(obs))

@@ -1,0 +1,281 @@
+"""SAC (Haarnoja et al. 2018), after CleanRL's sac_continuous_action.py, for gymnasium 1.x.
+
+CleanRL's networks, defaults and update rules (also the paper's SAC table): twin soft Q
+networks, a tanh-squashed Gaussian actor, the policy updated `policy_frequency` times every
+`policy_frequency` steps, automatic entropy tuning. As in td3.py: one env stepped directly,
+truncation bootstraps, evaluation with the deterministic (mean) action on an unchanged env,
+exact resume; the method only changes how the training env is built.
+
+    python -m snapshotrl.algos.sac --env-id Hopper-v4 --total-timesteps 1000000 --out runs/sac
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from snapshotrl.algos import common
+from snapshotrl.dataset import SnapshotDataset
+
+LOG_STD_MAX = 2
+LOG_STD_MIN = -5
+
+
+@dataclass
+class SACConfig:
+    env_id: str = "Hopper-v4"
+    """the id of the environment"""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """keyword arguments for gym.make"""
+    seed: int = 1
+    """seed of the run (networks, exploration, env)"""
+    total_timesteps: int = 1_000_000
+    """total environment steps"""
+    buffer_size: int = 1_000_000
+    """the replay memory buffer size"""
+    gamma: float = 0.99
+    """the discount factor gamma"""
+    tau: float = 0.005
+    """target smoothing coefficient"""
+    batch_size: int = 256
+    """the batch size of samples from the replay memory"""
+    learning_starts: int = 5_000
+    """timestep to start learning (uniform random actions before)"""
+    policy_lr: float = 3e-4
+    """the learning rate of the policy network optimizer"""
+    q_lr: float = 1e-3
+    """the learning rate of the Q network optimizer"""
+    policy_frequency: int = 2
+    """the frequency of training the policy (delayed)"""
+    target_network_frequency: int = 1
+    """the frequency of updates of the target networks"""
+    alpha: float = 0.2
+    """entropy regularization coefficient (the starting value when autotuned)"""
+    autotune: bool = True
+    """automatic tuning of the entropy coefficient"""
+    method: str = "baseline"
+    """baseline, baseline+stt, srl, srl+sc, srl+stt or s3rl (the last five need snapshots)"""
+    clusters: int = 6
+    """K, the number of value clusters of Status Classification"""
+    truncate: int = 100
+    """T, the length of Student Trajectory Truncation"""
+    phase_steps: int = 100_000
+    """steps of the snapshot phase (weaning after)"""
+    eval_every: int = 5_000
+    """evaluate every this many steps (and at step 0)"""
+    eval_episodes: int = 3
+    """deterministic episodes per evaluation"""
+    checkpoint_every: int = 25_000
+    """save a checkpoint every this many steps"""
+    out: str = "runs/sac"
+    """directory of the run's files"""
+    device: str = "cpu"
+    """torch device: cpu or cuda"""
+    threads: int = 0
+    """torch threads (0: torch's default)"""
+    progress: bool = True
+    """show a progress bar on a terminal"""
+
+
+class SoftQNetwork(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(obs_dim + act_dim, 256)
+        self.fc2 = nn.Linear(256, 256)
+        self.fc3 = nn.Linear(256, 1)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([obs, action], 1)
+        x = F.relu(self.fc1(x))
+        x = F.relu(self.fc2(x))
+        return self.fc3(x)
+
+
+class Actor(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int, low: np.ndarray, high: np.ndarray) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(obs_dim, 256)
+        self.fc2 = nn.Linear(256, 256)
+        self.fc_mean = nn.Linear(256, act_dim)
+        self.fc_logstd = nn.Linear(256, act_dim)
+        self.register_buffer("action_scale", torch.tensor((high - low) / 2.0, dtype=torch.float32))
+        self.register_buffer("action_bias", torch.tensor((high + low) / 2.0, dtype=torch.float32))
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = F.relu(self.fc1(obs))
+        x = F.relu(self.fc2(x))
+        mean = self.fc_mean(x)
+        log_std = torch.tanh(self.fc_logstd(x))
+        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (log_std + 1)  # from SpinUp / Denis Yarats
+        return mean, log_std
+
+    def get_action(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(sampled action, its log-probability, the deterministic mean action)."""
+        mean, log_std = self(obs)
+        std = log_std.exp()
+        normal = torch.distributions.Normal(mean, std)
+        x_t = normal.rsample()  # reparameterization trick (mean + std * N(0,1))
+        y_t = torch.tanh(x_t)
+        action = y_t * self.action_scale + self.action_bias
+        log_prob = normal.log_prob(x_t)
+        # Enforcing action bounds
+        log_prob -= torch.log(self.action_scale * (1 - y_t.pow(2)) + 1e-6)
+        log_prob = log_prob.sum(1, keepdim=True)
+        mean = torch.tanh(mean) * self.action_scale + self.action_bias
+        return action, log_prob, mean
+
+
+def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: bool = False) -> Path:
+    """Train, writing the run's files to ``config.out``; returns the path of the final model."""
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    device = torch.device(config.device)
+    files = common.RunFiles(config.out, config, "sac", resume)
+    np_rng = np.random.default_rng(config.seed)
+    torch.manual_seed(config.seed)
+    sample_generator = torch.Generator().manual_seed(config.seed)
+
+    env = common.make_train_env(config, dataset)
+    space = env.action_space
+    assert isinstance(space, gym.spaces.Box), "SAC needs a continuous (Box) action space"
+    obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))
+    low, high = space.low.astype(np.float32), space.high.astype(np.float32)
+
+    actor = Actor(obs_dim, act_dim, low, high).to(device)
+    qf1, qf2 = SoftQNetwork(obs_dim, act_dim).to(device), SoftQNetwork(obs_dim, act_dim).to(device)
+    qf1_target, qf2_target = SoftQNetwork(obs_dim, act_dim).to(device), SoftQNetwork(obs_dim, act_dim).to(device)
+    qf1_target.load_state_dict(qf1.state_dict())
+    qf2_target.load_state_dict(qf2.state_dict())
+    q_optimizer = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=config.q_lr)
+    actor_optimizer = torch.optim.Adam(list(actor.parameters()), lr=config.policy_lr)
+    modules: dict[str, Any] = {"actor": actor, "qf1": qf1, "qf2": qf2, "qf1_target": qf1_target,
+                               "qf2_target": qf2_target, "q_optimizer": q_optimizer, "actor_optimizer": actor_optimizer}  # fmt: skip
+
+    # Automatic entropy tuning
+    target_entropy = -float(act_dim)
+    log_alpha = torch.zeros(1, requires_grad=True, device=device)
+    a_optimizer = torch.optim.Adam([log_alpha], lr=config.q_lr)
+    # alpha stays a tensor: reading it out with .item() on every update would sync each step
+    alpha = log_alpha.exp().detach() if config.autotune else torch.tensor(config.alpha, device=device)
+    if config.autotune:
+        modules["a_optimizer"] = a_optimizer
+
+    buffer = common.ReplayBuffer(min(config.buffer_size, config.total_timesteps), obs_dim, act_dim, config.device)
+
+    def act(obs: np.ndarray) -> np.ndarray:  # the deterministic action, for evaluation
+        with torch.no_grad():
+            return actor.get_action(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])[2][0].cpu().numpy()
+
+    checkpointer = common.Checkpointer(files, modules, np_rng, sample_generator, buffer,
+                                       extra=lambda: {"log_alpha": log_alpha.detach().cpu()})  # fmt: skip
+    start, wall_before, obs, extra = common.start_run(files, checkpointer, env, config.seed, resume)
+    if extra is not None:
+        with torch.no_grad():
+            log_alpha.copy_(extra["log_alpha"])
+        if config.autotune:
+            alpha = log_alpha.exp().detach()
+    progress = common.Progress(config.total_timesteps, start, f"sac {config.method} {config.env_id}", config.progress)
+    evaluations = common.Evaluations(files, config, act, env, progress)
+    clock = common.now() - wall_before  # now() - clock: the run's wall time, across resumes
+    resumed_at, shown = common.now(), start
+    for global_step in range(start, config.total_timesteps):
+        evaluations(global_step, common.now() - clock)
+        if global_step % config.checkpoint_every == 0 and global_step > start:
+            checkpointer.save(global_step, common.now() - clock, env, obs)
+
+        if global_step < config.learning_starts:
+            action = np_rng.uniform(low, high).astype(np.float32)
+        else:
+            with torch.no_grad():
+                action = actor.get_action(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])[0]
+            action = action[0].cpu().numpy()
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        if "episode" in info:
+            files.scalar("charts/episodic_return", float(info["episode"]["r"]), global_step)
+        if "phase_episode" in info:
+            files.scalar("charts/phase_episodic_return", float(info["phase_episode"]["r"]), global_step)
+        # Bootstrap through truncation: only a real termination stops the target.
+        buffer.add(obs, action, reward, next_obs, float(terminated))
+        obs = next_obs
+        if terminated or truncated:
+            obs, _ = env.reset()
+
+        if global_step >= config.learning_starts:
+            batch = buffer.sample(config.batch_size, sample_generator)
+            with torch.no_grad():
+                next_actions, next_log_pi, _ = actor.get_action(batch["next_obs"])
+                qf1_next = qf1_target(batch["next_obs"], next_actions)
+                qf2_next = qf2_target(batch["next_obs"], next_actions)
+                min_qf_next = torch.min(qf1_next, qf2_next) - alpha * next_log_pi
+                next_q = batch["rewards"] + (1 - batch["terminated"]) * config.gamma * min_qf_next.view(-1)
+            qf1_a = qf1(batch["obs"], batch["actions"]).view(-1)
+            qf2_a = qf2(batch["obs"], batch["actions"]).view(-1)
+            qf_loss = F.mse_loss(qf1_a, next_q) + F.mse_loss(qf2_a, next_q)
+            q_optimizer.zero_grad()
+            qf_loss.backward()
+            q_optimizer.step()
+
+            if global_step % config.policy_frequency == 0:  # TD3 delayed update
+                for _ in range(config.policy_frequency):  # compensate for the delay
+                    pi, log_pi, _ = actor.get_action(batch["obs"])
+                    min_qf_pi = torch.min(qf1(batch["obs"], pi), qf2(batch["obs"], pi))
+                    actor_loss = ((alpha * log_pi) - min_qf_pi).mean()
+                    actor_optimizer.zero_grad()
+                    actor_loss.backward()
+                    actor_optimizer.step()
+                    if config.autotune:
+                        with torch.no_grad():
+                            _, log_pi, _ = actor.get_action(batch["obs"])
+                        alpha_loss = (-log_alpha.exp() * (log_pi + target_entropy)).mean()
+                        a_optimizer.zero_grad()
+                        alpha_loss.backward()
+                        a_optimizer.step()
+                        alpha = log_alpha.exp().detach()
+            if global_step % config.target_network_frequency == 0:
+                with torch.no_grad():
+                    for net, target in ((qf1, qf1_target), (qf2, qf2_target)):
+                        for param, target_param in zip(net.parameters(), target.parameters()):
+                            target_param.lerp_(param, config.tau)
+            if global_step % 1000 == 0:
+                files.scalar("losses/qf_loss", qf_loss.item(), global_step)
+                files.scalar("losses/alpha", alpha.item(), global_step)
+        if (global_step + 1) % 100 == 0:
+            sps = (global_step + 1 - start) / max(common.now() - resumed_at, 1e-9)
+            progress.update(global_step + 1 - shown, sps=f"{sps:.0f}")
+            shown = global_step + 1
+            if (global_step + 1) % 1000 == 0:
+                files.scalar("charts/SPS", sps, global_step)
+
+    total = config.total_timesteps
+    evaluations(total, common.now() - clock)
+    checkpointer.save(total, common.now() - clock, env, obs)
+    common.save_atomic({
+        "algorithm": "sac", "env_id": config.env_id, "env_kwargs": json.dumps(config.env_kwargs),
+        "obs_dim": obs_dim, "act_dim": act_dim, "low": torch.from_numpy(low), "high": torch.from_numpy(high),
+        "steps": total, "seed": config.seed,
+        "actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict(),
+    }, files.model)  # fmt: skip
+    progress.close()
+    evaluations.close()
+    files.close()
+    env.close()
+    return files.model
+
+
+def main(argv: list[str] | None = None) -> None:
+    from snapshotrl.algos.cli_args import parse_config
+
+    config, resume = parse_config(SACConfig, argv, __doc__)
+    train(config, resume=resume)
+
+
+if __name__ == "__main__":
+    main()

@@ -74,7 +74,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", required=True, help="env id, e.g. Hopper-v4")
-    parser.add_argument("--algo", default="td3", choices=["td3", "sac"], help="default: %(default)s")
+    parser.add_argument("--algo", default="td3", choices=["td3", "sac", "ppo"], help="default: %(default)s")
     parser.add_argument("--total-timesteps", type=_positive, default=1_000_000, help="default: %(default)s")
     parser.add_argument("--seed", type=int, default=1, help="default: %(default)s")
     parser.add_argument("--learning-starts", type=int, help="steps of random actions first (default: the algorithm's)")

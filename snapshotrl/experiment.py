@@ -12,7 +12,7 @@ from .dataset import SnapshotDataset, collect
 from .teachers import load_teacher
 from .wrappers import method_settings
 
-ALGORITHMS = ("td3", "sac")
+ALGORITHMS = ("td3", "sac", "ppo")
 
 
 def algorithm(name: str):
@@ -25,6 +25,10 @@ def algorithm(name: str):
         from .algos import sac
 
         return sac.SACConfig, sac.train
+    if name == "ppo":
+        from .algos import ppo
+
+        return ppo.PPOConfig, ppo.train
     raise ValueError(f"unknown algorithm {name!r}; choose one of {', '.join(ALGORITHMS)}")
 
 

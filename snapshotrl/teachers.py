@@ -129,6 +129,30 @@ def _sac_teacher(actor_state, qf1_state, qf2_state, env_id, source, card=None) -
     return Teacher(env_id, "sac", obs_dim, act_dim, policy, value, source, card or {})
 
 
+def _ppo_teacher(state: dict[str, Any], env_id, source, card=None) -> Teacher:
+    from .algos.ppo import Agent, RunningMeanStd, normalize_obs
+
+    agent = Agent(int(state["obs_dim"]), int(state["act_dim"]))
+    agent.load_state_dict(state["agent"])
+    agent.eval()
+    obs_rms = RunningMeanStd()
+    obs_rms.load_state_dict(state["obs_rms"])  # saved with the model: part of the policy
+    low, high = state["low"].numpy(), state["high"].numpy()
+
+    def features(obs: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(normalize_obs(np.asarray(obs, np.float64).reshape(-1), obs_rms))[None]
+
+    @torch.no_grad()
+    def policy(obs: np.ndarray) -> np.ndarray:
+        return np.clip(agent.actor_mean(features(obs))[0].numpy(), low, high)
+
+    @torch.no_grad()
+    def value(obs: np.ndarray) -> float:
+        return float(agent.get_value(features(obs))[0, 0])
+
+    return Teacher(env_id, "ppo", int(state["obs_dim"]), int(state["act_dim"]), policy, value, source, card or {})
+
+
 def _load_own(path: Path) -> Teacher:
     try:
         state = torch.load(path, weights_only=True, map_location="cpu")
@@ -139,6 +163,8 @@ def _load_own(path: Path) -> Teacher:
             return _td3_teacher(state["actor"], state["qf1"], state["env_id"], str(path), card)
         if algorithm == "sac":
             return _sac_teacher(state["actor"], state["qf1"], state["qf2"], state["env_id"], str(path), card)
+        if algorithm == "ppo":
+            return _ppo_teacher(state, state["env_id"], str(path), card)
     except TeacherError:
         raise
     except Exception as error:

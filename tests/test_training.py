@@ -5,13 +5,15 @@ from __future__ import annotations
 import csv
 import json
 
+import torch
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
 pytest.importorskip("torch")
 import snapshotrl  # noqa: E402
-from snapshotrl.algos import common, sac, td3  # noqa: E402
+from snapshotrl.algos import common, ppo, sac, td3  # noqa: E402
 from snapshotrl.cli import main  # noqa: E402
 from snapshotrl.demo import LinearPolicy  # noqa: E402
 from snapshotrl.experiment import run  # noqa: E402
@@ -51,12 +53,24 @@ def test_every_method_runs_and_writes_its_files(tmp_path, teacher_data, method):
     assert json.loads((run_dir / "versions.json").read_text())["mujoco"]
 
 
-@pytest.mark.parametrize("algo", [td3, sac], ids=["td3", "sac"])
+PPO_TINY = {"num_steps": 150, "num_minibatches": 5, "update_epochs": 2}
+CONFIGS = {td3: td3.TD3Config, sac: sac.SACConfig, ppo: ppo.PPOConfig}
+
+
+def tiny(algo, **settings):
+    base = {**TINY, **settings}
+    if algo is ppo:
+        base = {k: v for k, v in base.items() if k not in ("learning_starts", "batch_size")} | PPO_TINY
+    return CONFIGS[algo](**base)
+
+
+@pytest.mark.parametrize("algo", [td3, sac, ppo], ids=["td3", "sac", "ppo"])
 def test_a_resumed_run_is_the_run_that_was_never_stopped(tmp_path, teacher_data, monkeypatch, algo):
     ds = snapshotrl.SnapshotDataset.load(teacher_data)
-    settings = {"env_id": "Hopper-v4", "method": "s3rl", "truncate": 20, **TINY}
-    config_type = algo.TD3Config if algo is td3 else algo.SACConfig
+    settings = {"env_id": "Hopper-v4", "method": "s3rl", "truncate": 20}
+    config_type = lambda **kw: tiny(algo, **kw)  # noqa: E731
     whole = algo.train(config_type(**settings, out=str(tmp_path / "whole")), ds)
+    assert [r["step"] for r in rows(whole.parent / "evaluations.csv")] == ["0", "300", "600", "900"]
 
     crash_seed = 1 + 10_000 + 900  # the evaluation at step 900: after the checkpoint at 600
     real_evaluate = common.evaluate
@@ -144,3 +158,31 @@ def test_sac_runs_and_its_model_is_a_teacher(tmp_path):
     obs = np.array([1.0, 0.0, 0.0])
     assert teacher.algorithm == "sac" and np.array_equal(teacher.policy(obs), teacher.policy(obs))
     assert np.isfinite(teacher.value(obs))
+
+
+def test_ppo_runs_and_its_model_is_a_teacher_with_its_normalisation(tmp_path):
+    from snapshotrl.teachers import load_teacher
+
+    model = ppo.train(tiny(ppo, env_id="Pendulum-v1", total_timesteps=600, out=str(tmp_path)))
+    teacher = load_teacher(model, env_id="Pendulum-v1")
+    saved = torch.load(model, weights_only=True)
+    assert saved["obs_rms"]["count"] > 600  # the statistics went with the model
+    obs = np.array([1.0, 0.0, 0.0])
+    assert teacher.algorithm == "ppo" and np.isfinite(teacher.value(obs)) and teacher.policy(obs).shape == (1,)
+
+
+def test_ppo_bootstraps_truncated_episodes(tmp_path, monkeypatch):
+    """With STT every 10 steps and no terminations, each truncation adds gamma * V(final obs)."""
+    added = []
+    real = ppo.Agent.get_value
+
+    def spy(self, x):
+        value = real(self, x)
+        added.append(x.shape[0])
+        return value
+
+    monkeypatch.setattr(ppo.Agent, "get_value", spy)
+    ppo.train(tiny(ppo, env_id="Pendulum-v1", total_timesteps=300, eval_every=300, out=str(tmp_path),
+                   method="baseline+stt", truncate=10, phase_steps=300))  # fmt: skip
+    rollouts = 300 // PPO_TINY["num_steps"]
+    assert len(added) == 300 // 10 + rollouts  # one per truncation, plus one per rollout's end

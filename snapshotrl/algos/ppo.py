@@ -1,0 +1,332 @@
+"""PPO (Schulman et al. 2017), after CleanRL's ppo_continuous_action.py, for gymnasium 1.x.
+
+CleanRL's agent, defaults and update (also the paper's PPO table): 64-64 tanh actor and critic
+with orthogonal init, a state-independent log-std, GAE, clipped surrogate and value losses,
+annealed learning rate, and the observation and reward normalisation CleanRL gets from
+gymnasium wrappers, done here in the loop with the same formulas (running mean/variance, clip
+at 10), so that their statistics are saved with the model and evaluation uses them frozen.
+
+Truncation bootstraps, as Stable-Baselines3 does since its PR 658: when an episode is cut by a
+time limit (or by STT) rather than ended, ``gamma * V(final observation)`` is added to the
+last reward, since the return would have gone on. One env is stepped directly, so the final
+observation is at hand (no vector-env autoreset to get wrong).
+
+    python -m snapshotrl.algos.ppo --env-id Hopper-v4 --total-timesteps 1000000 --out runs/ppo
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+from torch.distributions.normal import Normal
+
+from snapshotrl.algos import common
+from snapshotrl.dataset import SnapshotDataset
+
+
+@dataclass
+class PPOConfig:
+    env_id: str = "Hopper-v4"
+    """the id of the environment"""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """keyword arguments for gym.make"""
+    seed: int = 1
+    """seed of the run (networks, sampling, env)"""
+    total_timesteps: int = 1_000_000
+    """total environment steps (rounded down to whole rollouts)"""
+    learning_rate: float = 3e-4
+    """the learning rate of the optimizer"""
+    num_steps: int = 2048
+    """the number of steps per policy rollout"""
+    anneal_lr: bool = True
+    """anneal the learning rate linearly to zero"""
+    gamma: float = 0.99
+    """the discount factor gamma"""
+    gae_lambda: float = 0.95
+    """the lambda of the general advantage estimation"""
+    num_minibatches: int = 32
+    """the number of mini-batches"""
+    update_epochs: int = 10
+    """the K epochs to update the policy"""
+    norm_adv: bool = True
+    """advantages normalization"""
+    clip_coef: float = 0.2
+    """the surrogate clipping coefficient"""
+    clip_vloss: bool = True
+    """use a clipped loss for the value function"""
+    ent_coef: float = 0.0
+    """coefficient of the entropy"""
+    vf_coef: float = 0.5
+    """coefficient of the value function"""
+    max_grad_norm: float = 0.5
+    """the maximum norm for the gradient clipping"""
+    target_kl: float = 0.0
+    """the target KL divergence threshold (0: none)"""
+    method: str = "baseline"
+    """baseline, baseline+stt, srl, srl+sc, srl+stt or s3rl (the last five need snapshots)"""
+    clusters: int = 6
+    """K, the number of value clusters of Status Classification"""
+    truncate: int = 100
+    """T, the length of Student Trajectory Truncation"""
+    phase_steps: int = 100_000
+    """steps of the snapshot phase (weaning after)"""
+    eval_every: int = 5_000
+    """evaluate every this many steps (and at step 0)"""
+    eval_episodes: int = 3
+    """deterministic episodes per evaluation"""
+    checkpoint_every: int = 25_000
+    """save a checkpoint at the first rollout boundary after every this many steps"""
+    out: str = "runs/ppo"
+    """directory of the run's files"""
+    device: str = "cpu"
+    """torch device: cpu or cuda"""
+    threads: int = 0
+    """torch threads (0: torch's default)"""
+    progress: bool = True
+    """show a progress bar on a terminal"""
+
+
+class RunningMeanStd:
+    """Running mean and variance, as gymnasium's normalisation wrappers keep them."""
+
+    def __init__(self, shape: tuple[int, ...] = ()) -> None:
+        self.mean = np.zeros(shape, np.float64)
+        self.var = np.ones(shape, np.float64)
+        self.count = 1e-4
+
+    def update(self, x: np.ndarray) -> None:  # one sample
+        delta = x - self.mean
+        total = self.count + 1
+        self.mean = self.mean + delta / total
+        self.var = (self.var * self.count + np.square(delta) * self.count / total) / total
+        self.count = total
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"mean": torch.from_numpy(np.asarray(self.mean, np.float64)),
+                "var": torch.from_numpy(np.asarray(self.var, np.float64)), "count": float(self.count)}  # fmt: skip
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.mean, self.var, self.count = state["mean"].numpy(), state["var"].numpy(), float(state["count"])
+
+
+def normalize_obs(obs: np.ndarray, rms: RunningMeanStd) -> np.ndarray:
+    return np.clip((obs - rms.mean) / np.sqrt(rms.var + 1e-8), -10, 10).astype(np.float32)
+
+
+def layer_init(layer: nn.Linear, std: float = np.sqrt(2), bias_const: float = 0.0) -> nn.Linear:
+    torch.nn.init.orthogonal_(layer.weight, std)
+    torch.nn.init.constant_(layer.bias, bias_const)
+    return layer
+
+
+class Agent(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int) -> None:
+        super().__init__()
+        self.critic = nn.Sequential(
+            layer_init(nn.Linear(obs_dim, 64)), nn.Tanh(),
+            layer_init(nn.Linear(64, 64)), nn.Tanh(),
+            layer_init(nn.Linear(64, 1), std=1.0),
+        )  # fmt: skip
+        self.actor_mean = nn.Sequential(
+            layer_init(nn.Linear(obs_dim, 64)), nn.Tanh(),
+            layer_init(nn.Linear(64, 64)), nn.Tanh(),
+            layer_init(nn.Linear(64, act_dim), std=0.01),
+        )  # fmt: skip
+        self.actor_logstd = nn.Parameter(torch.zeros(1, act_dim))
+
+    def get_value(self, x: torch.Tensor) -> torch.Tensor:
+        return self.critic(x)
+
+    def get_action_and_value(self, x: torch.Tensor, action: torch.Tensor | None = None):
+        action_mean = self.actor_mean(x)
+        action_logstd = self.actor_logstd.expand_as(action_mean)
+        probs = Normal(action_mean, torch.exp(action_logstd))
+        if action is None:
+            action = probs.sample()
+        return action, probs.log_prob(action).sum(1), probs.entropy().sum(1), self.critic(x)
+
+
+def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: bool = False) -> Path:
+    """Train, writing the run's files to ``config.out``; returns the path of the final model."""
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    device = torch.device(config.device)
+    files = common.RunFiles(config.out, config, "ppo", resume)
+    np_rng = np.random.default_rng(config.seed)
+    torch.manual_seed(config.seed)
+    minibatch_generator = torch.Generator().manual_seed(config.seed)
+
+    env = common.make_train_env(config, dataset)
+    space = env.action_space
+    assert isinstance(space, gym.spaces.Box), "PPO here needs a continuous (Box) action space"
+    obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))
+    low, high = space.low, space.high
+    batch_size = config.num_steps
+    minibatch_size = batch_size // config.num_minibatches
+    num_iterations = config.total_timesteps // batch_size
+    if num_iterations < 1:
+        raise ValueError(f"total_timesteps ({config.total_timesteps}) is less than one rollout ({batch_size})")
+
+    agent = Agent(obs_dim, act_dim).to(device)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate, eps=1e-5)
+    obs_rms, return_rms = RunningMeanStd((obs_dim,)), RunningMeanStd(())
+    discounted_return = np.zeros(1)  # NormalizeReward's running discounted reward
+
+    def act(raw_obs: np.ndarray) -> np.ndarray:  # deterministic, with frozen normalisation
+        with torch.no_grad():
+            x = torch.as_tensor(normalize_obs(raw_obs, obs_rms), device=device)[None]
+            return np.clip(agent.actor_mean(x)[0].cpu().numpy(), low, high)
+
+    def observe(raw_obs: np.ndarray) -> np.ndarray:
+        obs_rms.update(raw_obs)
+        return normalize_obs(raw_obs, obs_rms)
+
+    modules = {"agent": agent, "optimizer": optimizer}
+    state = {"next_done": 0.0}  # 1.0 when the rollout's last step ended an episode
+    checkpointer = common.Checkpointer(files, modules, np_rng, minibatch_generator, extra=lambda: {
+        "obs_rms": obs_rms.state_dict(), "return_rms": return_rms.state_dict(),
+        "discounted_return": float(discounted_return[0]), "next_done": float(state["next_done"]),
+    })  # fmt: skip
+    start, wall_before, raw_obs, extra = common.start_run(files, checkpointer, env, config.seed, resume)
+    if extra is not None:
+        obs_rms.load_state_dict(extra["obs_rms"])
+        return_rms.load_state_dict(extra["return_rms"])
+        discounted_return[0] = extra["discounted_return"]
+        state["next_done"] = extra["next_done"]
+        next_obs = normalize_obs(raw_obs, obs_rms)  # the checkpoint was taken after observing it
+    else:
+        next_obs = observe(raw_obs)
+    progress = common.Progress(num_iterations * batch_size, start, f"ppo {config.method} {config.env_id}", config.progress)
+    evaluations = common.Evaluations(files, config, act, env, progress)
+    clock = common.now() - wall_before
+    resumed_at = common.now()
+
+    buffers = {name: torch.zeros((config.num_steps, *shape)) for name, shape in
+               (("obs", (obs_dim,)), ("actions", (act_dim,)), ("logprobs", ()), ("rewards", ()),
+                ("dones", ()), ("values", ()))}  # fmt: skip
+    global_step = start
+    next_done = state["next_done"]
+    last_checkpoint = start
+    for iteration in range(start // batch_size + 1, num_iterations + 1):
+        if global_step - last_checkpoint >= config.checkpoint_every:
+            state["next_done"] = next_done
+            checkpointer.save(global_step, common.now() - clock, env, raw_obs)
+            last_checkpoint = global_step
+        if config.anneal_lr:
+            optimizer.param_groups[0]["lr"] = (1.0 - (iteration - 1.0) / num_iterations) * config.learning_rate
+
+        for step in range(config.num_steps):
+            evaluations(global_step, common.now() - clock)
+            global_step += 1
+            obs_tensor = torch.as_tensor(next_obs, device=device)[None]
+            buffers["obs"][step] = obs_tensor[0]
+            buffers["dones"][step] = next_done
+            with torch.no_grad():
+                action, logprob, _, value = agent.get_action_and_value(obs_tensor)
+            buffers["values"][step] = value[0, 0]
+            buffers["actions"][step] = action[0]
+            buffers["logprobs"][step] = logprob[0]
+
+            raw_obs, reward, terminated, truncated, info = env.step(np.clip(action[0].cpu().numpy(), low, high))
+            if "episode" in info:
+                files.scalar("charts/episodic_return", float(info["episode"]["r"]), global_step)
+            if "phase_episode" in info:
+                files.scalar("charts/phase_episodic_return", float(info["phase_episode"]["r"]), global_step)
+            discounted_return[0] = discounted_return[0] * config.gamma * (1 - terminated) + float(reward)
+            return_rms.update(discounted_return[0])
+            reward = float(np.clip(reward / np.sqrt(return_rms.var + 1e-8), -10, 10))
+            final_obs = observe(raw_obs)
+            if truncated and not terminated:  # the return goes on: bootstrap from V(final obs)
+                with torch.no_grad():
+                    reward += config.gamma * float(agent.get_value(torch.as_tensor(final_obs, device=device)[None])[0, 0])
+            buffers["rewards"][step] = reward
+            if terminated or truncated:
+                raw_obs, _ = env.reset()
+                next_obs, next_done = observe(raw_obs), 1.0
+            else:
+                next_obs, next_done = final_obs, 0.0
+
+        with torch.no_grad():  # bootstrap value if not done; GAE
+            next_value = agent.get_value(torch.as_tensor(next_obs, device=device)[None]).reshape(1)
+            advantages = torch.zeros(config.num_steps)
+            lastgaelam = 0.0
+            for t in reversed(range(config.num_steps)):
+                if t == config.num_steps - 1:
+                    nextnonterminal, nextvalues = 1.0 - next_done, next_value
+                else:
+                    nextnonterminal, nextvalues = 1.0 - buffers["dones"][t + 1], buffers["values"][t + 1]
+                delta = buffers["rewards"][t] + config.gamma * nextvalues * nextnonterminal - buffers["values"][t]
+                advantages[t] = lastgaelam = delta + config.gamma * config.gae_lambda * nextnonterminal * lastgaelam
+            returns = advantages + buffers["values"]
+
+        b = {k: v.to(device) for k, v in buffers.items()}
+        b_advantages, b_returns = advantages.to(device), returns.to(device)
+        clipfracs = []
+        for _ in range(config.update_epochs):
+            order = torch.randperm(batch_size, generator=minibatch_generator)
+            for begin in range(0, batch_size, minibatch_size):
+                mb = order[begin : begin + minibatch_size]
+                _, newlogprob, entropy, newvalue = agent.get_action_and_value(b["obs"][mb], b["actions"][mb])
+                logratio = newlogprob - b["logprobs"][mb]
+                ratio = logratio.exp()
+                with torch.no_grad():
+                    approx_kl = ((ratio - 1) - logratio).mean()  # http://joschu.net/blog/kl-approx.html
+                    clipfracs.append(((ratio - 1.0).abs() > config.clip_coef).float().mean())
+                mb_advantages = b_advantages[mb]
+                if config.norm_adv:
+                    mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
+                pg_loss = torch.max(-mb_advantages * ratio,
+                                    -mb_advantages * torch.clamp(ratio, 1 - config.clip_coef, 1 + config.clip_coef)).mean()  # fmt: skip
+                newvalue = newvalue.view(-1)
+                if config.clip_vloss:
+                    v_loss_unclipped = (newvalue - b_returns[mb]) ** 2
+                    v_clipped = b["values"][mb] + torch.clamp(newvalue - b["values"][mb], -config.clip_coef, config.clip_coef)
+                    v_loss = 0.5 * torch.max(v_loss_unclipped, (v_clipped - b_returns[mb]) ** 2).mean()
+                else:
+                    v_loss = 0.5 * ((newvalue - b_returns[mb]) ** 2).mean()
+                loss = pg_loss - config.ent_coef * entropy.mean() + v_loss * config.vf_coef
+                optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm)
+                optimizer.step()
+            if config.target_kl and approx_kl > config.target_kl:  # once per epoch, as CleanRL
+                break
+        files.scalar("losses/value_loss", v_loss.item(), global_step)
+        files.scalar("losses/approx_kl", approx_kl.item(), global_step)
+        files.scalar("losses/clipfrac", torch.stack(clipfracs).mean().item(), global_step)
+        sps = (global_step - start) / max(common.now() - resumed_at, 1e-9)
+        files.scalar("charts/SPS", sps, global_step)
+        progress.update(batch_size, sps=f"{sps:.0f}")
+
+    evaluations(global_step, common.now() - clock)
+    state["next_done"] = next_done
+    checkpointer.save(global_step, common.now() - clock, env, raw_obs)
+    common.save_atomic({
+        "algorithm": "ppo", "env_id": config.env_id, "env_kwargs": json.dumps(config.env_kwargs),
+        "obs_dim": obs_dim, "act_dim": act_dim, "low": torch.from_numpy(low), "high": torch.from_numpy(high),
+        "steps": global_step, "seed": config.seed, "agent": agent.state_dict(),
+        "obs_rms": obs_rms.state_dict(), "return_rms": return_rms.state_dict(),
+    }, files.model)  # fmt: skip
+    progress.close()
+    evaluations.close()
+    files.close()
+    env.close()
+    return files.model
+
+
+def main(argv: list[str] | None = None) -> None:
+    from snapshotrl.algos.cli_args import parse_config
+
+    config, resume = parse_config(PPOConfig, argv, __doc__)
+    train(config, resume=resume)
+
+
+if __name__ == "__main__":
+    main()

@@ -12,14 +12,16 @@ from typing import Any, Sequence
 
 
 def field_docs(config_type: type) -> dict[str, str]:
-    """The string literal under each field of a dataclass, read from its source."""
-    tree = ast.parse(textwrap.dedent(inspect.getsource(config_type)))
+    """The string literal under each field of a dataclass (and its bases), read from the source."""
     docs: dict[str, str] = {}
-    body = tree.body[0].body
-    for node, following in zip(body, body[1:]):
-        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-                and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)):  # fmt: skip
-            docs[node.target.id] = str(following.value.value).strip()
+    for cls in reversed(config_type.__mro__):  # a subclass's docstring wins
+        if not dataclasses.is_dataclass(cls):
+            continue
+        body = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0].body
+        for node, following in zip(body, body[1:]):
+            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                    and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)):  # fmt: skip
+                docs[node.target.id] = str(following.value.value).strip()
     return docs
 
 

@@ -14,7 +14,7 @@ import os
 import platform
 import sys
 import time
-from dataclasses import fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable
 
@@ -26,6 +26,45 @@ import snapshotrl
 from snapshotrl.dataset import SnapshotDataset
 from snapshotrl.snapshot import Snapshot, capture, restore
 from snapshotrl.wrappers import SnapshotReset, method_settings
+
+@dataclass
+class RunConfig:
+    """What every run has, whatever its algorithm: env, method, protocol, files.
+
+    Each algorithm's config (TD3Config, SACConfig, PPOConfig) adds its hyper-parameters.
+    """
+
+    env_id: str = "Hopper-v4"
+    """the id of the environment"""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """keyword arguments for gym.make"""
+    seed: int = 1
+    """seed of the run (networks, exploration, env)"""
+    total_timesteps: int = 1_000_000
+    """total environment steps"""
+    method: str = "baseline"
+    """baseline, baseline+stt, srl, srl+sc, srl+stt or s3rl (the last five need snapshots)"""
+    clusters: int = 6
+    """K, the number of value clusters of Status Classification"""
+    truncate: int = 100
+    """T, the length of Student Trajectory Truncation"""
+    phase_steps: int = 100_000
+    """steps of the snapshot phase (weaning after)"""
+    eval_every: int = 5_000
+    """evaluate every this many steps (and at step 0)"""
+    eval_episodes: int = 3
+    """deterministic episodes per evaluation"""
+    checkpoint_every: int = 25_000
+    """save a checkpoint every this many steps"""
+    out: str = "runs/run"
+    """directory of the run's files"""
+    device: str = "cpu"
+    """torch device: cpu or cuda"""
+    threads: int = 0
+    """torch threads (0: torch's default)"""
+    progress: bool = True
+    """show a progress bar on a terminal"""
+
 
 EVAL_COLUMNS = ["step", "return_mean", "return_std", "episode_lengths", "returns", "wall_time", "in_phase"]
 
@@ -194,6 +233,13 @@ class RunFiles:
             os.fsync(f.fileno())
         self.scalar("eval/return_mean", float(returns.mean()), step)
 
+    def log_episode(self, info: dict[str, Any], step: int) -> None:
+        """Training returns: real episodes and phase episodes (SnapshotReset's) apart."""
+        if "episode" in info:
+            self.scalar("charts/episodic_return", float(info["episode"]["r"]), step)
+        if "phase_episode" in info:
+            self.scalar("charts/phase_episodic_return", float(info["phase_episode"]["r"]), step)
+
     def scalar(self, name: str, value: float, step: int) -> None:
         if self.writer is not None:
             self.writer.add_scalar(name, value, step)
@@ -268,9 +314,10 @@ def set_numpy_rng_state(rng: np.random.Generator, state: str) -> None:
 
 
 class Progress:
-    """A tqdm bar with SPS and the latest evaluation on a terminal; nothing elsewhere."""
+    """A tqdm bar with SPS and the latest evaluation on a terminal; SPS in TensorBoard."""
 
     def __init__(self, total: int, initial: int, label: str, enabled: bool) -> None:
+        self.initial, self.shown, self.started = initial, initial, time.perf_counter()
         self.bar = None
         if enabled and sys.stderr.isatty():
             try:
@@ -281,10 +328,16 @@ class Progress:
                 pass
         self.last_eval = float("nan")
 
-    def update(self, steps: int, **postfix: Any) -> None:
+    def steps_done(self, steps: int, files: RunFiles, every: int = 100) -> None:
+        """Call with the number of steps taken so far; acts every ``every`` of them."""
+        if steps - self.shown < every and steps % every:
+            return
+        sps = (steps - self.initial) / max(time.perf_counter() - self.started, 1e-9)
         if self.bar is not None:
-            self.bar.update(steps)
-            self.bar.set_postfix(eval=f"{self.last_eval:.0f}", **postfix, refresh=False)
+            self.bar.update(steps - self.shown)
+            self.bar.set_postfix(eval=f"{self.last_eval:.0f}", sps=f"{sps:.0f}", refresh=False)
+        self.shown = steps
+        files.scalar("charts/SPS", sps, steps)
 
     def close(self) -> None:
         if self.bar is not None:
@@ -373,3 +426,22 @@ def start_run(files: RunFiles, checkpointer: Checkpointer, env: gym.Env, seed: i
         files.drop_evaluations_after(-1)
     obs, _ = env.reset(seed=seed)
     return 0, 0.0, obs, None
+
+
+def model_header(algorithm: str, config: Any, obs_dim: int, act_dim: int, low: np.ndarray, high: np.ndarray,
+                 steps: int) -> dict[str, Any]:  # fmt: skip
+    """What every saved model starts with: enough to check it against an env."""
+    return {"algorithm": algorithm, "env_id": config.env_id, "env_kwargs": json.dumps(config.env_kwargs),
+            "obs_dim": obs_dim, "act_dim": act_dim, "low": torch.as_tensor(low), "high": torch.as_tensor(high),
+            "steps": steps, "seed": config.seed}  # fmt: skip
+
+
+def finish_run(files: RunFiles, evaluations: Evaluations, checkpointer: Checkpointer, progress: Progress,
+               env: gym.Env, step: int, wall_time: float, obs: np.ndarray, model: dict[str, Any]) -> Path:  # fmt: skip
+    """The last evaluation and checkpoint, the model file; everything closed. Returns the model's path."""
+    evaluations(step, wall_time)
+    checkpointer.save(step, wall_time, env, obs)
+    save_atomic(model, files.model)
+    for closable in (progress, evaluations, files, env):
+        closable.close()
+    return files.model

@@ -16,8 +16,7 @@ observation is at hand (no vector-env autoreset to get wrong).
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,13 +31,9 @@ from snapshotrl.dataset import SnapshotDataset
 
 
 @dataclass
-class PPOConfig:
-    env_id: str = "Hopper-v4"
-    """the id of the environment"""
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
-    """keyword arguments for gym.make"""
-    seed: int = 1
-    """seed of the run (networks, sampling, env)"""
+class PPOConfig(common.RunConfig):
+    """PPO's hyper-parameters, CleanRL's defaults; the run's own settings are in RunConfig."""
+
     total_timesteps: int = 1_000_000
     """total environment steps (rounded down to whole rollouts)"""
     learning_rate: float = 3e-4
@@ -69,28 +64,8 @@ class PPOConfig:
     """the maximum norm for the gradient clipping"""
     target_kl: float = 0.0
     """the target KL divergence threshold (0: none)"""
-    method: str = "baseline"
-    """baseline, baseline+stt, srl, srl+sc, srl+stt or s3rl (the last five need snapshots)"""
-    clusters: int = 6
-    """K, the number of value clusters of Status Classification"""
-    truncate: int = 100
-    """T, the length of Student Trajectory Truncation"""
-    phase_steps: int = 100_000
-    """steps of the snapshot phase (weaning after)"""
-    eval_every: int = 5_000
-    """evaluate every this many steps (and at step 0)"""
-    eval_episodes: int = 3
-    """deterministic episodes per evaluation"""
     checkpoint_every: int = 25_000
     """save a checkpoint at the first rollout boundary after every this many steps"""
-    out: str = "runs/ppo"
-    """directory of the run's files"""
-    device: str = "cpu"
-    """torch device: cpu or cuda"""
-    threads: int = 0
-    """torch threads (0: torch's default)"""
-    progress: bool = True
-    """show a progress bar on a terminal"""
 
 
 class RunningMeanStd:
@@ -206,7 +181,6 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
     progress = common.Progress(num_iterations * batch_size, start, f"ppo {config.method} {config.env_id}", config.progress)
     evaluations = common.Evaluations(files, config, act, env, progress)
     clock = common.now() - wall_before
-    resumed_at = common.now()
 
     buffers = {name: torch.zeros((config.num_steps, *shape)) for name, shape in
                (("obs", (obs_dim,)), ("actions", (act_dim,)), ("logprobs", ()), ("rewards", ()),
@@ -235,10 +209,7 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
             buffers["logprobs"][step] = logprob[0]
 
             raw_obs, reward, terminated, truncated, info = env.step(np.clip(action[0].cpu().numpy(), low, high))
-            if "episode" in info:
-                files.scalar("charts/episodic_return", float(info["episode"]["r"]), global_step)
-            if "phase_episode" in info:
-                files.scalar("charts/phase_episodic_return", float(info["phase_episode"]["r"]), global_step)
+            files.log_episode(info, global_step)
             discounted_return[0] = discounted_return[0] * config.gamma * (1 - terminated) + float(reward)
             return_rms.update(discounted_return[0])
             reward = float(np.clip(reward / np.sqrt(return_rms.var + 1e-8), -10, 10))
@@ -301,24 +272,13 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
         files.scalar("losses/value_loss", v_loss.item(), global_step)
         files.scalar("losses/approx_kl", approx_kl.item(), global_step)
         files.scalar("losses/clipfrac", torch.stack(clipfracs).mean().item(), global_step)
-        sps = (global_step - start) / max(common.now() - resumed_at, 1e-9)
-        files.scalar("charts/SPS", sps, global_step)
-        progress.update(batch_size, sps=f"{sps:.0f}")
+        progress.steps_done(global_step, files, every=batch_size)
 
-    evaluations(global_step, common.now() - clock)
     state["next_done"] = next_done
-    checkpointer.save(global_step, common.now() - clock, env, raw_obs)
-    common.save_atomic({
-        "algorithm": "ppo", "env_id": config.env_id, "env_kwargs": json.dumps(config.env_kwargs),
-        "obs_dim": obs_dim, "act_dim": act_dim, "low": torch.from_numpy(low), "high": torch.from_numpy(high),
-        "steps": global_step, "seed": config.seed, "agent": agent.state_dict(),
-        "obs_rms": obs_rms.state_dict(), "return_rms": return_rms.state_dict(),
-    }, files.model)  # fmt: skip
-    progress.close()
-    evaluations.close()
-    files.close()
-    env.close()
-    return files.model
+    model = {**common.model_header("ppo", config, obs_dim, act_dim, low, high, global_step),
+             "agent": agent.state_dict(), "obs_rms": obs_rms.state_dict(), "return_rms": return_rms.state_dict()}
+    return common.finish_run(files, evaluations, checkpointer, progress, env, global_step, common.now() - clock,
+                             raw_obs, model)
 
 
 def main(argv: list[str] | None = None) -> None:

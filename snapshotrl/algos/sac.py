@@ -11,8 +11,7 @@ exact resume; the method only changes how the training env is built.
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,15 +29,9 @@ LOG_STD_MIN = -5
 
 
 @dataclass
-class SACConfig:
-    env_id: str = "Hopper-v4"
-    """the id of the environment"""
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
-    """keyword arguments for gym.make"""
-    seed: int = 1
-    """seed of the run (networks, exploration, env)"""
-    total_timesteps: int = 1_000_000
-    """total environment steps"""
+class SACConfig(common.RunConfig):
+    """SAC's hyper-parameters, CleanRL's defaults; the run's own settings are in RunConfig."""
+
     buffer_size: int = 1_000_000
     """the replay memory buffer size"""
     gamma: float = 0.99
@@ -61,28 +54,6 @@ class SACConfig:
     """entropy regularization coefficient (the starting value when autotuned)"""
     autotune: bool = True
     """automatic tuning of the entropy coefficient"""
-    method: str = "baseline"
-    """baseline, baseline+stt, srl, srl+sc, srl+stt or s3rl (the last five need snapshots)"""
-    clusters: int = 6
-    """K, the number of value clusters of Status Classification"""
-    truncate: int = 100
-    """T, the length of Student Trajectory Truncation"""
-    phase_steps: int = 100_000
-    """steps of the snapshot phase (weaning after)"""
-    eval_every: int = 5_000
-    """evaluate every this many steps (and at step 0)"""
-    eval_episodes: int = 3
-    """deterministic episodes per evaluation"""
-    checkpoint_every: int = 25_000
-    """save a checkpoint every this many steps"""
-    out: str = "runs/sac"
-    """directory of the run's files"""
-    device: str = "cpu"
-    """torch device: cpu or cuda"""
-    threads: int = 0
-    """torch threads (0: torch's default)"""
-    progress: bool = True
-    """show a progress bar on a terminal"""
 
 
 class SoftQNetwork(nn.Module):
@@ -185,7 +156,6 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
     progress = common.Progress(config.total_timesteps, start, f"sac {config.method} {config.env_id}", config.progress)
     evaluations = common.Evaluations(files, config, act, env, progress)
     clock = common.now() - wall_before  # now() - clock: the run's wall time, across resumes
-    resumed_at, shown = common.now(), start
     for global_step in range(start, config.total_timesteps):
         evaluations(global_step, common.now() - clock)
         if global_step % config.checkpoint_every == 0 and global_step > start:
@@ -198,10 +168,7 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
                 action = actor.get_action(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])[0]
             action = action[0].cpu().numpy()
         next_obs, reward, terminated, truncated, info = env.step(action)
-        if "episode" in info:
-            files.scalar("charts/episodic_return", float(info["episode"]["r"]), global_step)
-        if "phase_episode" in info:
-            files.scalar("charts/phase_episodic_return", float(info["phase_episode"]["r"]), global_step)
+        files.log_episode(info, global_step)
         # Bootstrap through truncation: only a real termination stops the target.
         buffer.add(obs, action, reward, next_obs, float(terminated))
         obs = next_obs
@@ -247,27 +214,13 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
             if global_step % 1000 == 0:
                 files.scalar("losses/qf_loss", qf_loss.item(), global_step)
                 files.scalar("losses/alpha", alpha.item(), global_step)
-        if (global_step + 1) % 100 == 0:
-            sps = (global_step + 1 - start) / max(common.now() - resumed_at, 1e-9)
-            progress.update(global_step + 1 - shown, sps=f"{sps:.0f}")
-            shown = global_step + 1
-            if (global_step + 1) % 1000 == 0:
-                files.scalar("charts/SPS", sps, global_step)
+        progress.steps_done(global_step + 1, files)
 
     total = config.total_timesteps
-    evaluations(total, common.now() - clock)
-    checkpointer.save(total, common.now() - clock, env, obs)
-    common.save_atomic({
-        "algorithm": "sac", "env_id": config.env_id, "env_kwargs": json.dumps(config.env_kwargs),
-        "obs_dim": obs_dim, "act_dim": act_dim, "low": torch.from_numpy(low), "high": torch.from_numpy(high),
-        "steps": total, "seed": config.seed,
-        "actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict(),
-    }, files.model)  # fmt: skip
-    progress.close()
-    evaluations.close()
-    files.close()
-    env.close()
-    return files.model
+    model = {**common.model_header("sac", config, obs_dim, act_dim, low, high, total),
+             "actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict()}
+    return common.finish_run(files, evaluations, checkpointer, progress, env, total, common.now() - clock, obs,
+                             model)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -12,8 +12,7 @@ ablations change only how the training env is built (`common.make_train_env`), n
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,15 +27,9 @@ from snapshotrl.dataset import SnapshotDataset
 
 
 @dataclass
-class TD3Config:
-    env_id: str = "Hopper-v4"
-    """the id of the environment"""
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
-    """keyword arguments for gym.make"""
-    seed: int = 1
-    """seed of the run (networks, exploration, env)"""
-    total_timesteps: int = 1_000_000
-    """total environment steps"""
+class TD3Config(common.RunConfig):
+    """TD3's hyper-parameters, CleanRL's defaults; the run's own settings are in RunConfig."""
+
     learning_rate: float = 3e-4
     """the learning rate of both optimizers"""
     buffer_size: int = 1_000_000
@@ -57,28 +50,6 @@ class TD3Config:
     """the frequency of training the policy (delayed)"""
     noise_clip: float = 0.5
     """noise clip parameter of the target policy smoothing regularization"""
-    method: str = "baseline"
-    """baseline, baseline+stt, srl, srl+sc, srl+stt or s3rl (the last five need snapshots)"""
-    clusters: int = 6
-    """K, the number of value clusters of Status Classification"""
-    truncate: int = 100
-    """T, the length of Student Trajectory Truncation"""
-    phase_steps: int = 100_000
-    """steps of the snapshot phase (weaning after)"""
-    eval_every: int = 5_000
-    """evaluate every this many steps (and at step 0)"""
-    eval_episodes: int = 3
-    """deterministic episodes per evaluation"""
-    checkpoint_every: int = 25_000
-    """save a checkpoint every this many steps"""
-    out: str = "runs/td3"
-    """directory of the run's files"""
-    device: str = "cpu"
-    """torch device: cpu or cuda"""
-    threads: int = 0
-    """torch threads (0: torch's default)"""
-    progress: bool = True
-    """show a progress bar on a terminal"""
 
 
 class QNetwork(nn.Module):
@@ -149,7 +120,6 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
     progress = common.Progress(config.total_timesteps, start, f"td3 {config.method} {config.env_id}", config.progress)
     evaluations = common.Evaluations(files, config, act, env, progress)
     clock = common.now() - wall_before  # now() - clock: the run's wall time, across resumes
-    resumed_at, shown = common.now(), start
     for global_step in range(start, config.total_timesteps):
         evaluations(global_step, common.now() - clock)
         if global_step % config.checkpoint_every == 0 and global_step > start:
@@ -161,10 +131,7 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
             action = act(obs)
             action = np.clip(action + np_rng.normal(0.0, action_scale * config.exploration_noise), low, high)
         next_obs, reward, terminated, truncated, info = env.step(action)
-        if "episode" in info:
-            files.scalar("charts/episodic_return", float(info["episode"]["r"]), global_step)
-        if "phase_episode" in info:
-            files.scalar("charts/phase_episodic_return", float(info["phase_episode"]["r"]), global_step)
+        files.log_episode(info, global_step)
         # Bootstrap through truncation: only a real termination stops the target.
         buffer.add(obs, action, reward, next_obs, float(terminated))
         obs = next_obs
@@ -204,27 +171,13 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
                     files.scalar("losses/actor_loss", actor_loss.item(), global_step)
             if global_step % 1000 == 0:
                 files.scalar("losses/qf_loss", qf_loss.item(), global_step)
-        if (global_step + 1) % 100 == 0:
-            sps = (global_step + 1 - start) / max(common.now() - resumed_at, 1e-9)
-            progress.update(global_step + 1 - shown, sps=f"{sps:.0f}")
-            shown = global_step + 1
-            if (global_step + 1) % 1000 == 0:
-                files.scalar("charts/SPS", sps, global_step)
+        progress.steps_done(global_step + 1, files)
 
     total = config.total_timesteps
-    evaluations(total, common.now() - clock)
-    checkpointer.save(total, common.now() - clock, env, obs)
-    common.save_atomic({
-        "algorithm": "td3", "env_id": config.env_id, "env_kwargs": json.dumps(config.env_kwargs),
-        "obs_dim": obs_dim, "act_dim": act_dim, "low": torch.from_numpy(low), "high": torch.from_numpy(high),
-        "steps": total, "seed": config.seed,
-        "actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict(),
-    }, files.model)  # fmt: skip
-    progress.close()
-    evaluations.close()
-    files.close()
-    env.close()
-    return files.model
+    model = {**common.model_header("td3", config, obs_dim, act_dim, low, high, total),
+             "actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict()}
+    return common.finish_run(files, evaluations, checkpointer, progress, env, total, common.now() - clock, obs,
+                             model)
 
 
 def main(argv: list[str] | None = None) -> None:

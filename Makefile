@@ -27,7 +27,7 @@ $(STAMP): pyproject.toml constraints.txt
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/snapshotrl demo --out snapshots.npz
+	$(BIN)/snapshotrl demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -31,15 +31,21 @@ def _parser() -> argparse.ArgumentParser:
 
     demo = commands.add_parser(
         "demo",
-        help="collect a snapshot dataset with a scripted policy and check restores are exact",
-        description="Collect snapshots of a scripted policy's episodes, save and reload them, "
-        "replay the policy from every snapshot and check it retraces the dataset bit for bit.",
+        help="prove snapshots exact, then train TD3 baseline vs s3rl on the shipped teacher",
+        description="Collect the shipped teacher's snapshots, save and reload them, replay the "
+        "teacher from every snapshot and check it retraces the dataset bit for bit; then train "
+        "a short TD3 baseline and s3rl pair side by side (about ten minutes on two cores), print "
+        "a table and write learning_curves.png.",
     )
     demo.add_argument("--env", default="Hopper-v4", help="env id (default: %(default)s)")
+    demo.add_argument("--teacher", default="builtin", help="teacher (default: %(default)s)")
     demo.add_argument("--episodes", type=_positive, default=10, help="default: %(default)s")
     demo.add_argument("--every", type=_positive, default=10, help="steps between snapshots (default: %(default)s)")
-    demo.add_argument("--seed", type=int, default=0, help="default: %(default)s")
-    demo.add_argument("--out", default="snapshots.npz", help="dataset file to write (default: %(default)s)")
+    demo.add_argument("--seed", type=int, default=1, help="default: %(default)s")
+    demo.add_argument("--out", default="demo-out", help="directory for the dataset, runs and figure (default: %(default)s)")
+    demo.add_argument("--total-timesteps", type=_positive, help="steps per training run (default: 50000)")
+    demo.add_argument("--snapshots-only", action="store_true",
+                      help="only the snapshot check, with a scripted policy (no torch needed)")
 
     inspect = commands.add_parser("inspect", help="print what a snapshot dataset file holds")
     inspect.add_argument("path", help="a dataset written by SnapshotDataset.save")
@@ -143,6 +149,30 @@ def _teacher_train(args: argparse.Namespace) -> None:
           f"{card['eval_episodes']} deterministic episodes (card: {Path(model).with_suffix('.json')})")  # fmt: skip
 
 
+def _demo(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .demo import run_demo, run_training_demo
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.snapshots_only:
+        return 0 if run_demo(args.env, args.episodes, args.every, args.seed, out / "snapshots.npz") else 1
+    from .teachers import load_teacher
+
+    teacher = load_teacher(args.teacher, env_id=args.env)
+    card = teacher.card
+    label = f"TD3 teacher {args.teacher}" + (
+        f" (scores {card['eval_return_mean']:.0f} ± {card['eval_return_std']:.0f} after {card['steps']:,} steps)"
+        if card else "")  # fmt: skip
+    exact = run_demo(args.env, args.episodes, args.every, args.seed, out / "snapshots.npz",
+                     policy=teacher.policy, value_fn=teacher.value, label=label)  # fmt: skip
+    if not exact:
+        return 1
+    run_training_demo(args.env, args.teacher, args.seed, out / "runs", args.total_timesteps)
+    return 0
+
+
 def _inspect(path: str) -> None:
     import numpy as np
 
@@ -173,9 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.filterwarnings("ignore", message=".*is out of date.*")  # -v4 ids are the paper's
     try:
         if args.command == "demo":
-            from .demo import run_demo
-
-            return 0 if run_demo(args.env, args.episodes, args.every, args.seed, args.out) else 1
+            return _demo(args)
         if args.command == "inspect":
             _inspect(args.path)
             return 0

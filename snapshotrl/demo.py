@@ -1,4 +1,10 @@
-"""The README's first command: collect snapshots on Hopper-v4, save, load, prove they are exact."""
+"""The README's first command.
+
+``snapshotrl demo`` first proves the snapshots exact (collect with the shipped teacher, save,
+load, replay from every snapshot), then trains a short TD3 ``baseline`` and ``s3rl`` pair side
+by side, prints a table and writes a learning-curve PNG. ``--snapshots-only`` stops after the
+first part, which needs no torch.
+"""
 
 from __future__ import annotations
 
@@ -52,16 +58,21 @@ def time_per_call(fn: Callable[[], Any], repeats: int = 2000) -> float:
 
 
 def run_demo(env_id: str = "Hopper-v4", episodes: int = 10, every: int = 10, seed: int = 0,
-             out: str | Path = "snapshots.npz") -> bool:  # fmt: skip
-    """Collect, save, load and verify; print a summary. Returns whether restores were exact."""
+             out: str | Path = "snapshots.npz", policy: Callable[[Any], Any] | None = None,
+             value_fn: Callable[[Any], float] | None = None, label: str = "scripted linear policy") -> bool:  # fmt: skip
+    """Collect, save, load and verify; print a summary. Returns whether restores were exact.
+
+    Without ``policy`` a scripted one (:class:`LinearPolicy`) is used; it must be deterministic.
+    """
     out = Path(out)
     env = gym.make(env_id)
     fingerprint(env)  # an env snapshotrl cannot copy exactly fails here, before any work
-    policy = LinearPolicy(env, seed=seed)
-    print(f"snapshotrl {__version__} demo: {env_id}, scripted linear policy, seed {seed}")
+    if policy is None:
+        policy = LinearPolicy(env, seed=seed)
+        value_fn = lambda obs: float(np.linalg.norm(obs))  # noqa: E731
+    print(f"snapshotrl {__version__} demo: {env_id}, {label}, seed {seed}")
 
-    dataset = collect(env, policy, episodes=episodes, every=every, seed=seed,
-                      value_fn=lambda obs: float(np.linalg.norm(obs)))  # fmt: skip
+    dataset = collect(env, policy, episodes=episodes, every=every, seed=seed, value_fn=value_fn)
     lengths, returns = dataset.episode_lengths, dataset.episode_returns
     print(f"  collected {episodes} episodes (length {lengths.min()}-{lengths.max()}, return "
           f"{returns.mean():.1f} ± {returns.std():.1f}): {len(dataset)} snapshots, one every "
@@ -96,3 +107,69 @@ def run_demo(env_id: str = "Hopper-v4", episodes: int = 10, every: int = 10, see
     env.close()
     fresh.close()
     return report.exact
+
+
+# --------------------------------------------------------------------------------------
+# The training half: baseline vs s3rl, side by side.
+
+DEMO_TRAINING = {
+    # Scaled down from the paper's 1M steps / 100k phase / 25k random steps to fit about ten
+    # minutes on two CPU cores; K = 6 and T = 100 as in the paper.
+    "total_timesteps": 50_000,
+    "phase_steps": 20_000,
+    "learning_starts": 5_000,
+    "eval_every": 2_500,
+    "threads": 1,
+    "progress": False,
+}
+
+
+def _train_one(args: tuple[str, str, dict, str, str]) -> str:
+    from .experiment import run
+
+    algo, method, settings, teacher, out = args
+    import warnings
+
+    warnings.filterwarnings("ignore", message=".*is out of date.*")
+    return str(run(algo, {**settings, "method": method}, teacher=teacher, out=out))
+
+
+def run_training_demo(env_id: str = "Hopper-v4", teacher: str = "builtin", seed: int = 1,
+                      out: str | Path = "demo-out", total_timesteps: int | None = None) -> dict[str, Path]:  # fmt: skip
+    """Train TD3 ``baseline`` and ``s3rl`` in two processes; print a table, write a PNG."""
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing
+
+    from .plots import plot_curves, read_curve
+
+    out = Path(out)
+    settings = {**DEMO_TRAINING, "env_id": env_id, "seed": seed}
+    if total_timesteps is not None:
+        settings["total_timesteps"] = total_timesteps
+        settings["phase_steps"] = min(settings["phase_steps"], total_timesteps * 2 // 5)
+    methods = ("baseline", "s3rl")
+    print(f"  training TD3 baseline and s3rl on {env_id} for {settings['total_timesteps']:,} steps each "
+          f"(snapshot phase {settings['phase_steps']:,}, {settings['learning_starts']:,} random steps first), "
+          "in parallel...", flush=True)  # fmt: skip
+    start = time.perf_counter()
+    jobs = [("td3", m, settings, teacher, str(out)) for m in methods]
+    with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        run_dirs = dict(zip(methods, (Path(d) for d in pool.map(_train_one, jobs))))
+    minutes = (time.perf_counter() - start) / 60
+
+    curves = {m: read_curve(run_dirs[m] / "evaluations.csv") for m in methods}
+    steps = curves["baseline"][0]
+    shown = [i for i, s in enumerate(steps) if s % (4 * settings["eval_every"]) == 0 or i == len(steps) - 1]
+    print(f"  done in {minutes:.1f} min. Evaluation return (mean of 3 deterministic episodes):")
+    print("    " + "step".rjust(8) + "".join(m.rjust(12) for m in methods))
+    for i in shown:
+        print("    " + f"{steps[i]:>8,}" + "".join(f"{curves[m][1][i]:12.1f}" for m in methods))
+    after = steps > settings["phase_steps"]
+    means = {m: curves[m][1][after].mean() for m in methods}
+    print(f"  mean after the phase: baseline {means['baseline']:.1f}, s3rl {means['s3rl']:.1f} "
+          f"(one seed, a short run: an illustration, not evidence)")  # fmt: skip
+    png = plot_curves({m: [run_dirs[m] / "evaluations.csv"] for m in methods}, out / "learning_curves.png",
+                      title=f"TD3 on {env_id}: baseline vs S3RL (seed {seed})",
+                      phase_steps=settings["phase_steps"])  # fmt: skip
+    print(f"  learning curves: {png}")
+    return run_dirs

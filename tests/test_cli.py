@@ -26,9 +26,10 @@ def test_console_script_is_installed():
 
 
 def test_demo_collects_verifies_and_inspects(tmp_path, capsys):
-    out = tmp_path / "demo.npz"
-    assert main(["demo", "--episodes", "2", "--every", "5", "--seed", "4", "--out", str(out)]) == 0
+    argv = ["demo", "--snapshots-only", "--episodes", "2", "--every", "5", "--seed", "4", "--out", str(tmp_path)]
+    assert main(argv) == 0
     text = capsys.readouterr().out
+    out = tmp_path / "snapshots.npz"
     assert "bit-identical: yes" in text and out.exists()
     assert main(["inspect", str(out)]) == 0
     text = capsys.readouterr().out
@@ -38,8 +39,9 @@ def test_demo_collects_verifies_and_inspects(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["demo", "--env", "NoSuchEnv-v0", "--out", "{tmp}/x.npz"], "NoSuchEnv"),
-        (["demo", "--env", "FrozenLake-v1", "--out", "{tmp}/x.npz"], "cannot snapshot FrozenLake"),
+        (["demo", "--snapshots-only", "--env", "NoSuchEnv-v0", "--out", "{tmp}/x"], "NoSuchEnv"),
+        (["demo", "--snapshots-only", "--env", "FrozenLake-v1", "--out", "{tmp}/x"], "cannot snapshot FrozenLake"),
+        (["demo", "--env", "Ant-v4", "--out", "{tmp}/x"], "no built-in teacher for Ant-v4"),
         (["inspect", "{tmp}/missing.npz"], "no snapshot dataset"),
         (["inspect", "{tmp}/garbage.npz"], "not a readable snapshot dataset"),
     ],
@@ -55,3 +57,16 @@ def test_bad_counts_are_usage_errors(capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["demo", "--episodes", "0"])
     assert exit_.value.code == 2 and "positive integer" in capsys.readouterr().err
+
+
+def test_training_demo_with_a_teacher(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    from snapshotrl.algos.td3 import TD3Config, train
+
+    teacher = train(TD3Config(total_timesteps=300, learning_starts=200, eval_every=300, batch_size=32,
+                              progress=False, out=str(tmp_path / "teacher")))  # fmt: skip
+    argv = ["demo", "--teacher", str(teacher), "--total-timesteps", "500", "--episodes", "2", "--out", str(tmp_path / "d")]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "bit-identical: yes" in text and "baseline" in text and "s3rl" in text
+    assert (tmp_path / "d" / "runs" / "learning_curves.png").stat().st_size > 10_000

@@ -184,7 +184,10 @@ class EnvFingerprint:
     derived_size: int
     observation_shape: tuple[int, ...]
     observation_dtype: str
-    wrappers: tuple[str, ...]  # the stateless wrappers in the stack, with their settings
+    # The observation wrappers in the stack, with their settings: the stored observation went
+    # through them. Action and reward wrappers may differ (a student may clip or rescale its
+    # actions where the teacher did not): the state a snapshot holds is the same.
+    observation_wrappers: tuple[str, ...]
     simulator_version: str  # MuJoCo version (gymnasium's for classic control)
     machine: str  # CPU architecture: floating point results are exact only on the same one
 
@@ -198,7 +201,7 @@ class EnvFingerprint:
         if missing:
             raise ValueError(f"fingerprint lacks {sorted(missing)}")
         values = {k: data[k] for k in names}
-        for key in ("derived_fields", "observation_shape", "wrappers"):
+        for key in ("derived_fields", "observation_shape", "observation_wrappers"):
             if not isinstance(values[key], (list, tuple)):
                 raise ValueError(f"fingerprint field {key} is not a list")
             values[key] = tuple(values[key])
@@ -532,7 +535,6 @@ class _EnvAdapter:
         self.episode_stats: RecordEpisodeStatistics | None = None
         self.order_enforcing: list[OrderEnforcing] = []
         self.env_checkers: list[PassiveEnvChecker] = []
-        self.stateless: list[gym.Wrapper] = []  # outer to inner
         observation_wrappers: list[gym.ObservationWrapper] = []
         layer = env
         while isinstance(layer, gym.Wrapper):
@@ -547,7 +549,6 @@ class _EnvAdapter:
             elif kind is PassiveEnvChecker:
                 self.env_checkers.append(layer)
             elif kind in _STATELESS_WRAPPERS:
-                self.stateless.append(layer)
                 if isinstance(layer, gym.ObservationWrapper):
                     observation_wrappers.insert(0, layer)  # applied inner to outer
             else:
@@ -670,7 +671,7 @@ def _make_fingerprint(env: gym.Env, adapter: _EnvAdapter) -> EnvFingerprint:
         derived_size=simulator.derived_size,
         observation_shape=tuple(space.shape or ()),
         observation_dtype=str(np.dtype(space.dtype)) if space.dtype is not None else "object",
-        wrappers=tuple(_describe_wrapper(w) for w in adapter.stateless),
+        observation_wrappers=tuple(_describe_wrapper(w) for w in adapter.observation_wrappers),
         simulator_version=simulator.simulator_version,
         machine=platform.machine(),
     )

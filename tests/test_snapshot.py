@@ -293,8 +293,7 @@ def test_capture_before_reset_is_refused(hopper):
          "env kwarg terminate_when_unhealthy: True in the snapshot, False in the env"),
         (lambda: gym.make("Hopper-v4", max_episode_steps=500), "time limit"),
         (lambda: gym.make("Walker2d-v4"), "state size: 58 in the snapshot, 91"),
-        (lambda: gym.wrappers.FlattenObservation(gym.make("Hopper-v4")), "wrappers: ()"),
-        (lambda: gym.wrappers.RescaleAction(gym.make("Hopper-v4"), -2.0, 2.0), "RescaleAction"),
+        (lambda: gym.wrappers.FlattenObservation(gym.make("Hopper-v4")), "observation wrappers: ()"),
     ],
 )  # fmt: skip
 def test_restoring_into_a_different_env_says_what_differs(hopper, target, message):
@@ -317,16 +316,24 @@ def test_per_field_copies_are_exact_too(monkeypatch):
     check_continuation("Humanoid-v5", seed=5, warmup=8)
 
 
-def test_wrapper_settings_are_part_of_the_fingerprint():
+def test_observation_wrapper_settings_are_part_of_the_fingerprint():
     def make(low):
-        return gym.wrappers.RescaleAction(gym.make("Hopper-v4"), low, 1.0)
+        return gym.wrappers.RescaleObservation(gym.make("Pendulum-v1"), low, 1.0)
 
     env = make(-1.0)
     env.reset(seed=0)
     snap = snapshotrl.capture(env)
-    with pytest.raises(snapshotrl.SnapshotMismatchError, match="RescaleAction"):
+    with pytest.raises(snapshotrl.SnapshotMismatchError, match="RescaleObservation"):
         snapshotrl.restore(make(-0.5), snap)
     snapshotrl.restore(make(-1.0), snap)
+
+
+def test_action_wrappers_may_differ_between_teacher_and_student(hopper):
+    advance(hopper, 3, seed=0)
+    snap = snapshotrl.capture(hopper)  # no action wrapper
+    student = gym.wrappers.ClipAction(gym.wrappers.RescaleAction(gym.make("Hopper-v4"), -2.0, 2.0))
+    obs, _ = snapshotrl.restore(student, snap)
+    assert bits(obs) == bits(snap.observation)
 
 
 def test_mujoco_env_classes_outside_gymnasium_must_opt_in():

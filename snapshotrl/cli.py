@@ -137,14 +137,17 @@ def _train(args: argparse.Namespace) -> None:
 def _teacher_train(args: argparse.Namespace) -> None:
     from pathlib import Path
 
-    from .experiment import algorithm
+    import torch
+
+    from .experiment import algorithm, make_config
     from .teachers import load_teacher, write_card
 
     config_type, train = algorithm(args.algo)
-    config = config_type(**_run_settings(args), out=args.out)
+    config = make_config(config_type, args.algo, {**_run_settings(args), "out": args.out})
     model = train(config, None, resume=args.resume)
     teacher = load_teacher(model, env_id=args.env)
-    card = write_card(Path(model), teacher, steps=args.total_timesteps, seed=args.seed)
+    steps = int(torch.load(model, weights_only=True)["steps"])  # PPO rounds to whole rollouts
+    card = write_card(Path(model), teacher, steps=steps, seed=args.seed)
     print(f"{model}: {card['eval_return_mean']:.1f} ± {card['eval_return_std']:.1f} over "
           f"{card['eval_episodes']} deterministic episodes (card: {Path(model).with_suffix('.json')})")  # fmt: skip
 

@@ -38,6 +38,14 @@ def collection_seed(run_seed: int) -> int:
     return 1_000_000 + int(run_seed)
 
 
+def make_config(config_type: type, algo: str, settings: dict[str, Any]) -> Any:
+    """``config_type(**settings)``, with a one-line error for settings the algorithm lacks."""
+    unknown = set(settings) - {f.name for f in dataclasses.fields(config_type)}
+    if unknown:
+        raise ValueError(f"{algo} has no setting {', '.join(sorted(unknown))}")
+    return config_type(**settings)
+
+
 def run_name(env_id: str, algo: str, method: str, seed: int) -> str:
     return f"{env_id}__{algo}__{method}__seed{seed}"
 
@@ -48,11 +56,17 @@ def prepare_snapshots(config: Any, teacher: str | None, snapshots: str | None, r
     settings = method_settings(config.method, config.clusters, config.truncate)
     if settings is None or not settings["snapshots"]:
         return None
-    if snapshots is not None:
-        return SnapshotDataset.load(snapshots)
-    kept = run_dir / "snapshots.npz"
-    if kept.exists():  # a resumed run keeps the dataset it started with
+    kept = run_dir / "snapshots.npz"  # every run keeps the dataset it trains with
+    if kept.exists():  # a resumed run goes on with the dataset it started with
+        if snapshots is not None and Path(snapshots).read_bytes() != kept.read_bytes():
+            raise ValueError(f"{run_dir} was started with other snapshots than {snapshots}; "
+                             f"resume without --snapshots (it keeps its own, {kept})")  # fmt: skip
         return SnapshotDataset.load(kept)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if snapshots is not None:
+        dataset = SnapshotDataset.load(snapshots)
+        dataset.save(kept)
+        return dataset
     if teacher is None:
         raise ValueError(f"method {config.method!r} needs --teacher or --snapshots")
     loaded = load_teacher(teacher, env_id=config.env_id)
@@ -61,7 +75,6 @@ def prepare_snapshots(config: Any, teacher: str | None, snapshots: str | None, r
     dataset = collect(env, loaded.policy, episodes=episodes, every=every, value_fn=loaded.value,
                       seed=collection_seed(config.seed))  # fmt: skip
     dataset.metadata["collection"]["teacher"] = str(teacher)
-    run_dir.mkdir(parents=True, exist_ok=True)
     dataset.save(kept)
     return dataset
 
@@ -70,11 +83,7 @@ def run(algo: str, settings: dict[str, Any], *, teacher: str | None = None, snap
         out: str = "runs", resume: bool = False) -> Path:  # fmt: skip
     """Train one run; its files go to ``out/<env>__<algo>__<method>__seed<seed>/``."""
     config_type, train = algorithm(algo)
-    known = {f.name for f in dataclasses.fields(config_type)}
-    unknown = set(settings) - known
-    if unknown:
-        raise ValueError(f"{algo} has no settings {sorted(unknown)}")
-    config = config_type(**settings)
+    config = make_config(config_type, algo, settings)
     method_settings(config.method)  # an unknown method fails here
     run_dir = Path(out) / run_name(config.env_id, algo, config.method, config.seed)
     config = dataclasses.replace(config, out=str(run_dir))

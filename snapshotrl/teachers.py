@@ -13,7 +13,10 @@ Sources ``load_teacher`` understands:
   ``hf://cleanrl/Hopper-v4-td3_continuous_action-seed1``); always read with
   ``torch.load(weights_only=True)``, so the file cannot run code;
 * a Stable-Baselines3 ``.zip`` (TD3, SAC or PPO), read by Stable-Baselines3's own loader
-  (which unpickles parts of the file: load only zips you trust).
+  (which unpickles parts of the file: load only zips you trust). A model trained inside
+  ``VecNormalize`` needs its normalisation statistics, which live in a separate file that is
+  not read here: such a teacher would act on unnormalised observations. Export it without
+  ``VecNormalize``, or use our PPO, which saves its statistics in the model.
 
 Values follow DESIGN.md: TD3 Q1(s, pi(s)); SAC Q(s, a ~ pi(s)) (the minimum of its critics);
 PPO V(s).

@@ -15,7 +15,7 @@ import numpy as np
 
 from .dataset import SnapshotDataset
 from .sampling import ClusterSampler, UniformSampler, kmeans_1d
-from .snapshot import restore
+from .snapshot import _adapter, restore
 
 __all__ = ["METHODS", "EpisodeStart", "SnapshotReset", "make_vector_env", "method_settings"]
 
@@ -78,11 +78,14 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
       says which snapshot (``index``, ``cluster``, teacher ``value``, the teacher's ``episode``
       and ``step``).
     * **Truncation (STT).** An episode that starts during the phase is truncated
-      (``truncated=True``, never ``terminated``) after ``truncate`` steps. ``truncate=None``
-      keeps the env's own horizon *counted from the start of the teacher's episode*: a
-      snapshot taken at step 600 of a 1000-step env leaves 400 steps, so no episode runs
-      longer than the unwrapped env allows. (The paper's code counted a fresh 1000 steps from
-      the snapshot; we do not, so "no STT" means exactly the env's own time limit.)
+      (``truncated=True``, never ``terminated``) after exactly ``truncate`` steps, unless it
+      terminates first; a snapshot from late in the teacher's episode still gets its
+      ``truncate`` steps (the time limit's count is moved back as far as needed, never
+      forward). ``truncate=None`` keeps the env's own horizon *counted from the start of the
+      teacher's episode*: a snapshot taken at step 600 of a 1000-step env leaves 400 steps, so
+      no episode runs longer than the unwrapped env allows. (The paper's code counted a fresh
+      1000 steps from the snapshot; we do not, so "no STT" means exactly the env's own time
+      limit.)
     * **Weaning.** Steps taken through this wrapper are counted; the episode running when the
       count reaches ``phase_steps`` is truncated at that step, and from then on the wrapper is
       transparent: plain resets, the env's own time limit, nothing else changed.
@@ -94,7 +97,11 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
       (``teacher_return``). If an inner ``RecordEpisodeStatistics`` wrote ``info["episode"]``
       for it, that entry is moved to ``info["phase_episode"]["inner"]``, so ``info["episode"]``
       only ever describes real episodes. Put ``RecordEpisodeStatistics`` *inside* this wrapper,
-      not outside: outside, it would count phase episodes as if they were real.
+      not outside: outside, it would count phase episodes as if they were real. With
+      Stable-Baselines3, pass a ``DummyVecEnv([lambda: SnapshotReset(RecordEpisodeStatistics(
+      gym.make(...)), ds)])``: given a plain env, SB3 adds its ``Monitor`` outside the wrapper,
+      and its ``ep_rew_mean`` would then mix the short phase episodes in
+      (``examples/sb3_td3.py``).
     * **Vector envs.** Use one wrapper per sub-env (each samples its own snapshots);
       :func:`make_vector_env` builds them and splits ``phase_steps`` over the sub-envs so that
       together they take exactly ``phase_steps`` steps in the phase.
@@ -141,6 +148,8 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         _check_count("phase_steps", phase_steps, 0)
         if seed is not None:
             _check_count("seed", seed, 0)
+        if clusters is not None:
+            _check_count("clusters", clusters, 1)
         self.dataset = dataset
         self.truncate = truncate
         self.phase_steps = int(phase_steps)
@@ -151,7 +160,6 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 raise ValueError("the snapshot dataset is empty")
             dataset.check_compatible(env)  # another env or other kwargs fail here, not later
             if clusters is not None:
-                _check_count("clusters", clusters, 1)
                 if dataset.values is None:
                     raise ValueError(
                         "clusters needs teacher values, and this dataset has none: collect it "
@@ -222,6 +230,10 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         cluster = -1 if self.labels is None else int(self.labels[index])
         self.starts.append(EpisodeStart(self.total_steps, index, cluster))
         obs, info = restore(self.env, self.dataset[index], restore_rng=False, restore_statistics=False)
+        time_limit = _adapter(self.env).time_limit
+        if self.truncate is not None and time_limit is not None:  # leave room for T steps
+            room = max(time_limit._max_episode_steps - self.truncate, 0)
+            time_limit._elapsed_steps = min(time_limit._elapsed_steps, room)
         ds = self.dataset
         info["snapshot"] = {
             "index": index,

@@ -103,6 +103,33 @@ def test_resume_refuses_changed_settings(tmp_path):
         td3.train(td3.TD3Config(**settings, learning_rate=1e-3, out=str(tmp_path)), resume=True)
 
 
+def test_a_run_keeps_its_snapshots_and_refuses_others_on_resume(tmp_path, teacher_data):
+    settings = {"env_id": "Hopper-v4", "method": "srl", **TINY, "total_timesteps": 300}
+    run_dir = run("td3", settings, snapshots=str(teacher_data), out=str(tmp_path))
+    assert (run_dir / "snapshots.npz").read_bytes() == teacher_data.read_bytes()
+    other = tmp_path / "other.npz"
+    snapshotrl.collect("Hopper-v4", lambda o: np.zeros(3), episodes=1, every=5, value_fn=lambda o: 0.0).save(other)
+    with pytest.raises(ValueError, match="started with other snapshots"):
+        run("td3", {**settings, "total_timesteps": 600}, snapshots=str(other), out=str(tmp_path), resume=True)
+    run("td3", {**settings, "total_timesteps": 600}, out=str(tmp_path), resume=True)  # keeps its own
+    assert [r["step"] for r in rows(run_dir / "evaluations.csv")] == ["0", "300", "600"]
+
+
+def test_a_longer_resumed_run_keeps_its_replay_buffer_in_order(tmp_path):
+    config = td3.TD3Config(**{**TINY, "total_timesteps": 300, "buffer_size": 200}, out=str(tmp_path))
+    td3.train(config)  # the buffer wrapped around: 300 transitions in 200 slots
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)["buffer"]
+    assert state["size"] == 200 and state["position"] == 100
+    td3.train(td3.TD3Config(**{**TINY, "total_timesteps": 600, "buffer_size": 200}, out=str(tmp_path)), resume=True)
+    assert [r["step"] for r in rows(tmp_path / "evaluations.csv")] == ["0", "300", "600"]
+
+
+def test_ppo_refuses_a_new_length_on_resume(tmp_path):
+    ppo.train(tiny(ppo, env_id="Pendulum-v1", total_timesteps=300, out=str(tmp_path)))
+    with pytest.raises(ValueError, match="total_timesteps"):
+        ppo.train(tiny(ppo, env_id="Pendulum-v1", total_timesteps=600, out=str(tmp_path)), resume=True)
+
+
 def test_methods_with_snapshots_need_them(tmp_path):
     with pytest.raises(ValueError, match="needs --teacher or --snapshots"):
         run("td3", {"env_id": "Hopper-v4", "method": "s3rl", **TINY}, out=str(tmp_path))
@@ -116,6 +143,8 @@ def test_methods_with_snapshots_need_them(tmp_path):
         (["train", "--env", "Walker2d-v4", "--teacher", "{model}"], "trained on Hopper-v4, not Walker2d-v4"),
         (["train", "--env", "Hopper-v4", "--teacher", "{garbage}"], "not a readable snapshotrl model"),
         (["collect", "--env", "Hopper-v4", "--teacher", "{garbage}", "--out", "{tmp}/x.npz"], "not a readable"),
+        (["teacher", "train", "--env", "Hopper-v4", "--algo", "ppo", "--learning-starts", "5", "--out", "{tmp}/p"],
+         "ppo has no setting learning_starts"),
     ],
 )
 def test_cli_errors_are_one_line(tmp_path, capsys, argv, message):

@@ -79,11 +79,10 @@ def test_stt_truncates_after_exactly_t_steps(cheetah_ds):
     env = SnapshotReset(gym.make("HalfCheetah-v5", max_episode_steps=200), cheetah_ds, truncate=25,
                         phase_steps=10**9, seed=0)  # fmt: skip
     episodes = run(env, 500)
-    # the TimeLimit may cut an episode from a late snapshot shorter; it never runs longer
-    for e in episodes:
-        left = 200 - e["start"]["snapshot"]["step"]
-        assert e["length"] == min(25, left) and e["truncated"] and not e["terminated"]
-    assert sum(e["length"] == 25 for e in episodes) > 10
+    assert len(episodes) == 20  # HalfCheetah never terminates: every episode is T steps
+    for e in episodes:  # late snapshots (step > 175 of 200) get their T steps too
+        assert e["length"] == 25 and e["truncated"] and not e["terminated"]
+    assert any(e["start"]["snapshot"]["step"] > 175 for e in episodes)
 
 
 def test_terminated_episodes_are_not_relabelled(hopper_ds):
@@ -239,6 +238,7 @@ def test_refuses_an_empty_dataset(hopper_ds):
     [
         ({"clusters": 0}, "clusters must be an integer >= 1"),
         ({"clusters": 2.5}, "clusters must be an integer >= 1"),
+        ({"clusters": 0, "dataset": None}, "clusters must be an integer >= 1"),
         ({"truncate": 0}, "truncate must be an integer >= 1"),
         ({"truncate": -5}, "truncate must be an integer >= 1"),
         ({"phase_steps": -1}, "phase_steps must be an integer >= 0"),
@@ -246,8 +246,9 @@ def test_refuses_an_empty_dataset(hopper_ds):
     ],
 )
 def test_refuses_bad_settings(hopper_ds, kwargs, message):
+    kwargs = {"dataset": hopper_ds, **kwargs}
     with pytest.raises(ValueError, match=message):
-        SnapshotReset(gym.make("Hopper-v4"), hopper_ds, **kwargs)
+        SnapshotReset(gym.make("Hopper-v4"), **kwargs)
 
 
 def test_refuses_a_non_dataset():

@@ -159,13 +159,26 @@ class ReplayBuffer:
         return {name: t.index_select(0, index).to(self.device, non_blocking=True) for name, t in self.tensors.items()}
 
     def state_dict(self) -> dict[str, Any]:
-        return {"size": self.size, "position": self.position,
-                **{name: self.tensors[name][: self.size].clone() for name in self.FIELDS}}  # fmt: skip
+        """The stored transitions, oldest first (so a buffer of another capacity can take them)."""
+        order = np.arange(self.size)
+        if self.size == self.capacity:
+            order = np.roll(order, -self.position)
+        index = torch.from_numpy(order)
+        return {"size": self.size, "position": self.position, "capacity": self.capacity,
+                **{name: self.tensors[name].index_select(0, index) for name in self.FIELDS}}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.size, self.position = int(state["size"]), int(state["position"])
+        size = int(state["size"])
+        if int(state["capacity"]) == self.capacity and size == self.capacity:
+            # Same full buffer: put every transition back in its slot, so that sampling after a
+            # resume draws exactly what it would have drawn.
+            shift, kept = int(state["position"]), size
+        else:  # another capacity: oldest first, a smaller buffer keeping the newest
+            shift, kept = 0, min(size, self.capacity)
         for name in self.FIELDS:
-            self.arrays[name][: self.size] = state[name].numpy()
+            chronological = state[name][size - kept :].numpy()
+            self.arrays[name][:kept] = np.roll(chronological, shift, axis=0)
+        self.size, self.position = kept, shift or kept % self.capacity
 
 
 # --------------------------------------------------------------------------------------
@@ -179,7 +192,8 @@ def config_dict(config: Any) -> dict[str, Any]:
 class RunFiles:
     """A run's directory: config.json, versions.json, evaluations.csv, checkpoint.pt, tb/."""
 
-    def __init__(self, out: str | os.PathLike, config: Any, algorithm: str, resume: bool) -> None:
+    def __init__(self, out: str | os.PathLike, config: Any, algorithm: str, resume: bool,
+                 may_change: tuple[str, ...] = ("total_timesteps",)) -> None:  # fmt: skip
         self.root = Path(out)
         self.csv = self.root / "evaluations.csv"
         self.checkpoint = self.root / "checkpoint.pt"
@@ -192,19 +206,21 @@ class RunFiles:
         config_path = self.root / "config.json"
         if resume and config_path.exists():
             previous = json.loads(config_path.read_text())
-            changed = {k for k in record if k not in ("total_timesteps", "progress", "threads", "device")
+            changed = {k for k in record if k not in (*may_change, "progress", "threads", "device")
                        and previous.get(k) != record[k]}  # fmt: skip
             if changed:
                 raise ValueError(f"cannot resume {self.root} with other settings: {sorted(changed)} differ")
         _write_atomic(config_path, json.dumps(record, indent=2, default=str))
         _write_atomic(self.root / "versions.json", json.dumps(versions(), indent=2))
         self.writer = None
+
+    def open_writer(self, start: int) -> None:
+        """TensorBoard from step ``start`` on: what an earlier start logged after it is purged."""
         try:
             from torch.utils.tensorboard import SummaryWriter
-
-            self.writer = SummaryWriter(str(self.root / "tb"))
         except ImportError:  # TensorBoard is optional: the CSV is the record
-            pass
+            return
+        self.writer = SummaryWriter(str(self.root / "tb"), purge_step=start if start else None)
 
     def evaluated_steps(self) -> list[int]:
         if not self.csv.exists():
@@ -372,6 +388,7 @@ class Checkpointer:
             "modules": {name: m.state_dict() for name, m in self.modules.items()},
             "numpy_rng": numpy_rng_state(self.np_rng), "torch_rng": torch.get_rng_state(),
             "generator": self.generator.get_state(), "env": env_state(env, obs),
+            "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
             "buffer": self.buffer.state_dict() if self.buffer is not None else None,
             "extra": self.extra() if self.extra is not None else None,
         }  # fmt: skip
@@ -379,13 +396,15 @@ class Checkpointer:
 
     def load(self, env: gym.Env) -> tuple[int, float, np.ndarray, Any]:
         """(step, wall time, observation, extra) of the checkpoint, now restored."""
-        state = torch.load(self.files.checkpoint, weights_only=True)
+        state = torch.load(self.files.checkpoint, weights_only=True, map_location="cpu")
         for name, module in self.modules.items():
             module.load_state_dict(state["modules"][name])
         if self.buffer is not None:
             self.buffer.load_state_dict(state["buffer"])
         set_numpy_rng_state(self.np_rng, state["numpy_rng"])
         torch.set_rng_state(state["torch_rng"])
+        if state["cuda_rng"] and torch.cuda.is_available() and len(state["cuda_rng"]) == torch.cuda.device_count():
+            torch.cuda.set_rng_state_all(state["cuda_rng"])  # TD3's and SAC's noise is drawn there
         self.generator.set_state(state["generator"])
         obs = load_env_state(env, state["env"])
         return int(state["step"]), float(state["wall_time"]), obs, state["extra"]
@@ -421,9 +440,11 @@ def start_run(files: RunFiles, checkpointer: Checkpointer, env: gym.Env, seed: i
     if resume and files.checkpoint.exists():
         step, wall_time, obs, extra = checkpointer.load(env)
         files.drop_evaluations_after(step)
+        files.open_writer(step)
         return step, wall_time, obs, extra
     if resume:
         files.drop_evaluations_after(-1)
+    files.open_writer(0)
     obs, _ = env.reset(seed=seed)
     return 0, 0.0, obs, None
 

@@ -133,7 +133,8 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
     if config.threads:
         torch.set_num_threads(config.threads)
     device = torch.device(config.device)
-    files = common.RunFiles(config.out, config, "ppo", resume)
+    # total_timesteps sets the learning-rate schedule: a resumed PPO run may not change it.
+    files = common.RunFiles(config.out, config, "ppo", resume, may_change=())
     np_rng = np.random.default_rng(config.seed)
     torch.manual_seed(config.seed)
     minibatch_generator = torch.Generator().manual_seed(config.seed)

@@ -139,7 +139,8 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
     if config.autotune:
         modules["a_optimizer"] = a_optimizer
 
-    buffer = common.ReplayBuffer(min(config.buffer_size, config.total_timesteps), obs_dim, act_dim, config.device)
+    # Sized by buffer_size alone (numpy allocates lazily), so a run extended on resume keeps it.
+    buffer = common.ReplayBuffer(config.buffer_size, obs_dim, act_dim, config.device)
 
     def act(obs: np.ndarray) -> np.ndarray:  # the deterministic action, for evaluation
         with torch.no_grad():

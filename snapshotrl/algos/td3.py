@@ -106,7 +106,8 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
     qf2_target.load_state_dict(qf2.state_dict())
     q_optimizer = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=config.learning_rate)
     actor_optimizer = torch.optim.Adam(list(actor.parameters()), lr=config.learning_rate)
-    buffer = common.ReplayBuffer(min(config.buffer_size, config.total_timesteps), obs_dim, act_dim, config.device)
+    # Sized by buffer_size alone (numpy allocates lazily), so a run extended on resume keeps it.
+    buffer = common.ReplayBuffer(config.buffer_size, obs_dim, act_dim, config.device)
     action_scale = actor.action_scale.cpu().numpy()
 
     def act(obs: np.ndarray) -> np.ndarray:

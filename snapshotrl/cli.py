@@ -75,6 +75,11 @@ def _parser() -> argparse.ArgumentParser:
     teacher_train = teacher_commands.add_parser("train", help="train a teacher and write its card")
     _add_run_arguments(teacher_train)
     teacher_train.add_argument("--out", required=True, help="directory of the teacher's run")
+    teacher_export = teacher_commands.add_parser(
+        "export", help="turn a (possibly still running) TD3 run's latest checkpoint into a teacher with a card")
+    teacher_export.add_argument("run", help="the run's directory (it holds checkpoint.pt)")
+    teacher_export.add_argument("--out", required=True, help="model file to write, e.g. hopper-td3.pt")
+    teacher_export.add_argument("--episodes", type=_positive, default=10, help="evaluation episodes for the card")
     return parser
 
 
@@ -176,6 +181,21 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _teacher_export(args: argparse.Namespace) -> None:
+    import json
+    from pathlib import Path
+
+    import torch
+
+    from .teachers import export_checkpoint, load_teacher, write_card
+
+    model = export_checkpoint(args.run, args.out)
+    saved = torch.load(model, weights_only=True)
+    teacher = load_teacher(model, env_id=saved["env_id"])
+    card = write_card(model, teacher, steps=int(saved["steps"]), seed=int(saved["seed"]), episodes=args.episodes)
+    print(f"{model}: {json.dumps(card)}")
+
+
 def _inspect(path: str) -> None:
     import numpy as np
 
@@ -214,8 +234,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             _collect(args)
         elif args.command == "train":
             _train(args)
-        elif args.command == "teacher":
+        elif args.command == "teacher" and args.teacher_command == "train":
             _teacher_train(args)
+        elif args.command == "teacher":
+            _teacher_export(args)
         return 0
     except (SnapshotError, FileNotFoundError, FileExistsError, ValueError) as error:
         print(f"snapshotrl: error: {error}", file=sys.stderr)

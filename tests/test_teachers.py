@@ -134,3 +134,11 @@ def test_export_a_running_checkpoint(tmp_path):
     obs = np.linspace(-1, 1, 11)
     assert np.array_equal(a.policy(obs), b.policy(obs)) and a.value(obs) == b.value(obs)
     assert torch.load(exported, weights_only=True)["steps"] == 400
+
+    from snapshotrl.cli import main
+
+    assert main(["teacher", "export", str(tmp_path / "run"), "--out", str(tmp_path / "t.pt"), "--episodes", "2"]) == 0
+    import json
+
+    card = json.loads((tmp_path / "t.json").read_text())
+    assert card["steps"] == 400 and card["eval_episodes"] == 2 and card["env_id"] == "Hopper-v4"

@@ -151,6 +151,12 @@ def run_training_demo(env_id: str = "Hopper-v4", teacher: str = "builtin", seed:
     print(f"  training TD3 baseline and s3rl on {env_id} for {settings['total_timesteps']:,} steps each "
           f"(snapshot phase {settings['phase_steps']:,}, {settings['learning_starts']:,} random steps first), "
           "in parallel...", flush=True)  # fmt: skip
+    import shutil
+
+    from .experiment import run_name
+
+    for method in methods:  # the demo's own scratch runs: start afresh each time
+        shutil.rmtree(out / run_name(env_id, "td3", method, seed), ignore_errors=True)
     start = time.perf_counter()
     jobs = [("td3", m, settings, teacher, str(out)) for m in methods]
     with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:

@@ -183,7 +183,6 @@ def _demo(args: argparse.Namespace) -> int:
 
 def _teacher_export(args: argparse.Namespace) -> None:
     import json
-    from pathlib import Path
 
     import torch
 

@@ -75,9 +75,16 @@ def _parser() -> argparse.ArgumentParser:
     teacher_train = teacher_commands.add_parser("train", help="train a teacher and write its card")
     _add_run_arguments(teacher_train)
     teacher_train.add_argument("--out", required=True, help="directory of the teacher's run")
+    teacher_train.add_argument("--init-from", help="TD3 only: fine-tune this TD3 model (fresh replay buffer)")
+    teacher_train.add_argument("--best", action="store_true",
+                               help="make the teacher the run's best evaluation, not its last step")
     teacher_export = teacher_commands.add_parser(
-        "export", help="turn a (possibly still running) TD3 run's latest checkpoint into a teacher with a card")
-    teacher_export.add_argument("run", help="the run's directory (it holds checkpoint.pt)")
+        "export", help="turn a (possibly still running) run's latest checkpoint or best model into a teacher "
+        "with a card")
+    teacher_export.add_argument("run", help="the run's directory (it holds checkpoint.pt and best_model.pt)")
+    teacher_export.add_argument("--best", action="store_true",
+                                help="the model of the run's best evaluation so far (best_model.pt, any algorithm) "
+                                "instead of the latest checkpoint (TD3 runs only)")
     teacher_export.add_argument("--out", required=True, help="model file to write, e.g. hopper-td3.pt")
     teacher_export.add_argument("--episodes", type=_positive, default=10, help="evaluation episodes for the card")
     return parser
@@ -92,6 +99,9 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--eval-every", type=_positive, default=5_000, help="default: %(default)s")
     parser.add_argument("--device", default="cpu", help="cpu or cuda (default: %(default)s)")
     parser.add_argument("--threads", type=int, default=0, help="torch threads, 0: torch's default")
+    parser.add_argument("--matmul-precision", choices=["highest", "high", "medium"], default="highest",
+                        help="highest: exact float32 (default); medium: bfloat16 matrix products on CPUs with AMX "
+                        "and GPUs, faster but not the same numbers (docs/performance.md)")  # fmt: skip
     parser.add_argument("--resume", action="store_true", help="continue a killed run from its checkpoint")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -102,7 +112,7 @@ def _run_settings(args: argparse.Namespace) -> dict:
     gym.spec(args.env)  # an unknown env id fails here, in one line
     settings = {"env_id": args.env, "seed": args.seed, "total_timesteps": args.total_timesteps,
                 "eval_every": args.eval_every, "device": args.device, "threads": args.threads,
-                "progress": not args.no_progress}  # fmt: skip
+                "matmul_precision": args.matmul_precision, "progress": not args.no_progress}  # fmt: skip
     if args.learning_starts is not None:
         settings["learning_starts"] = args.learning_starts
     return settings
@@ -147,12 +157,19 @@ def _teacher_train(args: argparse.Namespace) -> None:
     from .experiment import algorithm, make_config
     from .teachers import load_teacher, write_card
 
+    from .teachers import export_checkpoint
+
     config_type, train = algorithm(args.algo)
-    config = make_config(config_type, args.algo, {**_run_settings(args), "out": args.out})
-    model = train(config, None, resume=args.resume)
+    settings = {**_run_settings(args), "out": args.out}
+    if args.init_from:
+        settings["init_from"] = args.init_from
+    model = train(make_config(config_type, args.algo, settings), None, resume=args.resume)
+    if args.best:
+        model = export_checkpoint(args.out, Path(args.out) / "teacher.pt", best=True)
+    saved = torch.load(model, weights_only=True)
     teacher = load_teacher(model, env_id=args.env)
-    steps = int(torch.load(model, weights_only=True)["steps"])  # PPO rounds to whole rollouts
-    card = write_card(Path(model), teacher, steps=steps, seed=args.seed)
+    card = write_card(Path(model), teacher, steps=int(saved["steps"]), seed=args.seed,  # PPO: whole rollouts
+                      trained_from=saved.get("trained_from", ""), selected=saved.get("selected", ""))  # fmt: skip
     print(f"{model}: {card['eval_return_mean']:.1f} ± {card['eval_return_std']:.1f} over "
           f"{card['eval_episodes']} deterministic episodes (card: {Path(model).with_suffix('.json')})")  # fmt: skip
 
@@ -188,10 +205,11 @@ def _teacher_export(args: argparse.Namespace) -> None:
 
     from .teachers import export_checkpoint, load_teacher, write_card
 
-    model = export_checkpoint(args.run, args.out)
+    model = export_checkpoint(args.run, args.out, best=args.best)
     saved = torch.load(model, weights_only=True)
     teacher = load_teacher(model, env_id=saved["env_id"])
-    card = write_card(model, teacher, steps=int(saved["steps"]), seed=int(saved["seed"]), episodes=args.episodes)
+    card = write_card(model, teacher, steps=int(saved["steps"]), seed=int(saved["seed"]), episodes=args.episodes,
+                      trained_from=saved.get("trained_from", ""), selected=saved.get("selected", ""))  # fmt: skip
     print(f"{model}: {json.dumps(card)}")
 
 

@@ -307,29 +307,48 @@ def evaluate_teacher(teacher: Teacher, episodes: int = 10, seed: int = 0) -> tup
     return float(returns.mean()), float(returns.std())
 
 
-def export_checkpoint(run_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
-    """Turn a TD3 run's latest checkpoint into a teacher model file (for a run still going)."""
+def export_checkpoint(run_dir: str | os.PathLike, out: str | os.PathLike, best: bool = False) -> Path:
+    """Turn a run into a teacher model file: its latest checkpoint (TD3; for a run still
+    going), or with ``best`` the model of its best evaluation so far (any algorithm)."""
+    from .algos.common import save_atomic
+
     run_dir, out = Path(run_dir), Path(out)
-    state = torch.load(run_dir / "checkpoint.pt", weights_only=True, map_location="cpu")
-    config = json.loads((run_dir / "config.json").read_text())
-    if config.get("algorithm") != "td3":
-        raise TeacherError(f"{run_dir}: only TD3 checkpoints can be exported so far")
-    modules = state["modules"]
-    actor = modules["actor"]
-    scale, bias = actor["action_scale"], actor["action_bias"]
-    model = {"algorithm": "td3", "env_id": config["env_id"], "env_kwargs": json.dumps(config["env_kwargs"]),
-             "obs_dim": int(actor["fc1.weight"].shape[1]), "act_dim": int(actor["fc_mu.weight"].shape[0]),
-             "low": bias - scale, "high": bias + scale, "steps": int(state["step"]), "seed": int(config["seed"]),
-             "actor": actor, "qf1": modules["qf1"], "qf2": modules["qf2"]}  # fmt: skip
+    if best:
+        path = run_dir / "best_model.pt"
+        if not path.exists():
+            raise TeacherError(f"{run_dir} has no best_model.pt (runs write it from their first evaluation on)")
+        model = torch.load(path, weights_only=True, map_location="cpu")
+    else:
+        state = torch.load(run_dir / "checkpoint.pt", weights_only=True, map_location="cpu")
+        config = json.loads((run_dir / "config.json").read_text())
+        if config.get("algorithm") != "td3":
+            raise TeacherError(f"{run_dir}: only TD3 checkpoints can be exported; use --best for other runs")
+        from .algos.ensemble import member_state_dict
+
+        modules = state["modules"]
+        actor = modules["actor"]
+        scale, bias = actor["action_scale"], actor["action_bias"]
+        model = {"algorithm": "td3", "env_id": config["env_id"], "env_kwargs": json.dumps(config["env_kwargs"]),
+                 "obs_dim": int(actor["fc1.weight"].shape[1]), "act_dim": int(actor["fc_mu.weight"].shape[0]),
+                 "low": bias - scale, "high": bias + scale, "steps": int(state["step"]), "seed": int(config["seed"]),
+                 "actor": actor, "qf1": member_state_dict(modules["critics"], 0),
+                 "qf2": member_state_dict(modules["critics"], 1)}  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(model, out)
+    save_atomic(model, out)
     return out
 
 
-def write_card(model_path: Path, teacher: Teacher, steps: int, seed: int, episodes: int = 10) -> dict[str, Any]:
-    """Evaluate the teacher and write its card (JSON) next to the model."""
+def write_card(model_path: Path, teacher: Teacher, steps: int, seed: int, episodes: int = 10,
+               **history: str) -> dict[str, Any]:  # fmt: skip
+    """Evaluate the teacher and write its card (JSON) next to the model.
+
+    The episodes start from seeds 0, 1, ..., which training's evaluations never use, so the
+    card is a fair estimate also for a model chosen as a run's best. ``history`` entries with
+    a value (``trained_from``, ``selected``) are added as they are.
+    """
     mean, std = evaluate_teacher(teacher, episodes)
     card = {"env_id": teacher.env_id, "algorithm": teacher.algorithm, "steps": steps, "seed": seed,
-            "eval_episodes": episodes, "eval_return_mean": round(mean, 2), "eval_return_std": round(std, 2)}  # fmt: skip
+            "eval_episodes": episodes, "eval_return_mean": round(mean, 2), "eval_return_std": round(std, 2),
+            **{key: value for key, value in history.items() if value}}  # fmt: skip
     model_path.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
     return card

@@ -142,3 +142,27 @@ def test_export_a_running_checkpoint(tmp_path):
 
     card = json.loads((tmp_path / "t.json").read_text())
     assert card["steps"] == 400 and card["eval_episodes"] == 2 and card["env_id"] == "Hopper-v4"
+
+
+def test_export_the_best_evaluation(tmp_path):
+    import csv
+    import json
+
+    from snapshotrl.algos.sac import SACConfig, train
+    from snapshotrl.cli import main
+
+    config = SACConfig(total_timesteps=600, learning_starts=200, eval_every=200, checkpoint_every=200,
+                       batch_size=32, out=str(tmp_path / "run"), progress=False)  # fmt: skip
+    train(config)
+    with open(tmp_path / "run" / "evaluations.csv") as f:
+        rows = list(csv.DictReader(f))
+    best = max(rows, key=lambda r: float(r["return_mean"]))
+    assert main(["teacher", "export", str(tmp_path / "run"), "--best", "--out", str(tmp_path / "t.pt"),
+                 "--episodes", "2"]) == 0  # fmt: skip
+    card = json.loads((tmp_path / "t.json").read_text())
+    assert card["steps"] == int(best["step"]) and card["algorithm"] == "sac"
+    assert card["selected"] == (f"the best of the run's evaluations (3 episodes every 200 steps): "
+                                f"{float(best['return_mean']):.1f} at step {best['step']} of the run")
+    assert "trained_from" not in card
+    # Only TD3 runs can be exported from their checkpoint.
+    assert main(["teacher", "export", str(tmp_path / "run"), "--out", str(tmp_path / "u.pt")]) == 2

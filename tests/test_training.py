@@ -95,6 +95,55 @@ def test_a_resumed_run_is_the_run_that_was_never_stopped(tmp_path, teacher_data,
     for x, y in zip(a, b):
         assert (x["returns"], x["episode_lengths"]) == (y["returns"], y["episode_lengths"])
 
+    # best_model.pt: the model of the best evaluation, the same whether or not the run stopped
+    best_step = max(a, key=lambda r: float(r["return_mean"]))["step"]
+    whole_best, resumed_best = (torch.load(p / "best_model.pt", weights_only=True) for p in (whole.parent, tmp_path / "resumed"))
+    assert whole_best["steps"] == resumed_best["steps"] == int(best_step)
+    for name, value in whole_best.items():
+        if isinstance(value, dict):
+            for key, tensor in value.items():
+                assert torch.equal(torch.as_tensor(tensor), torch.as_tensor(resumed_best[name][key])), (name, key)
+
+
+def test_fine_tuning_starts_from_the_model_and_says_so(tmp_path):
+    from snapshotrl.teachers import builtin_teachers, load_teacher
+
+    start = builtin_teachers()["Hopper-v4"]
+    teacher = load_teacher(start)
+    config = td3.TD3Config(**{**TINY, "total_timesteps": 300}, init_from=str(start), out=str(tmp_path))
+    model = torch.load(td3.train(config), weights_only=True)  # 300 steps: all warm-up, no update
+    assert model["steps"] == teacher.card["steps"] + 300
+    earlier = torch.load(start, weights_only=True).get("trained_from")  # the history goes on
+    assert model["trained_from"] == f"{start} ({teacher.card['steps']} steps" + (f"; {earlier})" if earlier else ")")
+    reloaded = load_teacher(tmp_path / "model.pt")
+    for obs in np.random.default_rng(0).normal(size=(5, 11)):
+        assert np.array_equal(reloaded.policy(obs), teacher.policy(obs)) and reloaded.value(obs) == teacher.value(obs)
+    # The warm-up acted with the loaded actor and exploration noise (0.1), not uniformly at random.
+    buffer = torch.load(tmp_path / "checkpoint.pt", weights_only=True)["buffer"]
+    policy_actions = np.stack([teacher.policy(obs) for obs in buffer["obs"].numpy()])
+    assert np.abs(buffer["actions"].numpy() - policy_actions).max() < 0.6
+
+
+@pytest.mark.parametrize("env_id, source, message", [
+    ("Walker2d-v4", "Hopper-v4", "trained on Hopper-v4, not Walker2d-v4"),
+    ("Hopper-v4", "sac", "holds a sac model, not a td3 one"),
+    ("Hopper-v4", "missing", "no model at"),
+    ("Hopper-v4", "text", "not a readable model"),
+])  # fmt: skip
+def test_fine_tuning_refuses_models_that_do_not_fit(tmp_path, env_id, source, message):
+    from snapshotrl.teachers import builtin_teachers
+
+    if source == "sac":
+        path = sac.train(tiny(sac, total_timesteps=300, out=str(tmp_path / "sac")))
+    elif source == "text":
+        path = tmp_path / "model.pt"
+        path.write_text("not a model")
+    else:
+        path = builtin_teachers().get(source, tmp_path / "missing.pt")
+    with pytest.raises((ValueError, FileNotFoundError), match=message):
+        td3.train(td3.TD3Config(**{**TINY, "total_timesteps": 300}, env_id=env_id, init_from=str(path),
+                                out=str(tmp_path / "run")))  # fmt: skip
+
 
 def test_resume_refuses_changed_settings(tmp_path):
     settings = {"env_id": "Hopper-v4", **TINY, "total_timesteps": 300}
@@ -203,14 +252,13 @@ def test_ppo_runs_and_its_model_is_a_teacher_with_its_normalisation(tmp_path):
 def test_ppo_bootstraps_truncated_episodes(tmp_path, monkeypatch):
     """With STT every 10 steps and no terminations, each truncation adds gamma * V(final obs)."""
     added = []
-    real = ppo.Agent.get_value
+    real = ppo.Agent.numpy_forward
 
-    def spy(self, x):
-        value = real(self, x)
-        added.append(x.shape[0])
-        return value
+    def spy(self):
+        act, value = real(self)
+        return act, lambda obs: added.append(obs.shape) or value(obs)
 
-    monkeypatch.setattr(ppo.Agent, "get_value", spy)
+    monkeypatch.setattr(ppo.Agent, "numpy_forward", spy)
     ppo.train(tiny(ppo, env_id="Pendulum-v1", total_timesteps=300, eval_every=300, out=str(tmp_path),
                    method="baseline+stt", truncate=10, phase_steps=300))  # fmt: skip
     rollouts = 300 // PPO_TINY["num_steps"]

@@ -62,6 +62,9 @@ class RunConfig:
     """torch device: cpu or cuda"""
     threads: int = 0
     """torch threads (0: torch's default)"""
+    matmul_precision: str = "highest"
+    """float32 matrix products: highest (exact float32), or high/medium to let torch use TF32 or
+    bfloat16 products (GPUs; CPUs with AMX): faster, and no longer the same numbers"""
     progress: bool = True
     """show a progress bar on a terminal"""
 
@@ -124,6 +127,42 @@ def evaluate(policy: Callable[[np.ndarray], np.ndarray], env: gym.Env, episodes:
         returns.append(total)
         lengths.append(length)
     return np.array(returns), np.array(lengths)
+
+
+MATMUL_PRECISIONS = ("highest", "high", "medium")
+
+
+def set_up_torch(config: Any) -> None:
+    """Threads and matrix-product precision for this run (both are process-wide in torch)."""
+    if config.matmul_precision not in MATMUL_PRECISIONS:
+        raise ValueError(f"matmul_precision must be one of {', '.join(MATMUL_PRECISIONS)}, "
+                         f"not {config.matmul_precision!r}")  # fmt: skip
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    torch.set_float32_matmul_precision(config.matmul_precision)
+
+
+def adam(params, lr: float, **kwargs: Any) -> torch.optim.Adam:
+    """Adam, fused into one kernel per step where this torch has that for the parameters' device
+    (the same update as the default multi-tensor Adam, to float rounding)."""
+    params = list(params)
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True, **kwargs)
+    except (RuntimeError, ValueError):  # an older torch, or a device without a fused Adam
+        return torch.optim.Adam(params, lr=lr, **kwargs)
+
+
+def numpy_layer(layer: torch.nn.Linear) -> tuple[np.ndarray, np.ndarray]:
+    """(weight as (in, out), bias): numpy views of a CPU layer's parameters, no copies."""
+    return layer.weight.detach().numpy().T, layer.bias.detach().numpy()
+
+
+def polyak_update(pairs: list[tuple[torch.nn.Module, torch.nn.Module]], tau: float) -> None:
+    """target <- (1 - tau) target + tau online for each (online, target) pair, in one multi-tensor call."""
+    with torch.no_grad():
+        targets = [p for _, target in pairs for p in target.parameters()]
+        online = [p for net, _ in pairs for p in net.parameters()]
+        torch._foreach_lerp_(targets, online, tau)  # what torch's own optimizers use for this
 
 
 # --------------------------------------------------------------------------------------
@@ -190,7 +229,8 @@ def config_dict(config: Any) -> dict[str, Any]:
 
 
 class RunFiles:
-    """A run's directory: config.json, versions.json, evaluations.csv, checkpoint.pt, tb/."""
+    """A run's directory: config.json, versions.json, evaluations.csv, checkpoint.pt, tb/,
+    model.pt at the end and best_model.pt (the best evaluation's) on the way."""
 
     def __init__(self, out: str | os.PathLike, config: Any, algorithm: str, resume: bool,
                  may_change: tuple[str, ...] = ("total_timesteps",)) -> None:  # fmt: skip
@@ -198,6 +238,7 @@ class RunFiles:
         self.csv = self.root / "evaluations.csv"
         self.checkpoint = self.root / "checkpoint.pt"
         self.model = self.root / "model.pt"
+        self.best_model = self.root / "best_model.pt"
         if (self.root / "config.json").exists() and not resume:
             raise FileExistsError(f"{self.root} already holds a run; pass --resume to continue it "
                                   "or choose another --out")  # fmt: skip
@@ -223,10 +264,14 @@ class RunFiles:
         self.writer = SummaryWriter(str(self.root / "tb"), purge_step=start if start else None)
 
     def evaluated_steps(self) -> list[int]:
+        return list(self.evaluated_returns())
+
+    def evaluated_returns(self) -> dict[int, float]:
+        """Mean evaluation return by step, of the evaluations on disk."""
         if not self.csv.exists():
-            return []
+            return {}
         with self.csv.open() as f:
-            return [int(row["step"]) for row in csv.DictReader(f)]
+            return {int(row["step"]): float(row["return_mean"]) for row in csv.DictReader(f)}
 
     def drop_evaluations_after(self, step: int) -> None:
         """Forget evaluations newer than the checkpoint being resumed: they will be redone."""
@@ -411,14 +456,22 @@ class Checkpointer:
 
 
 class Evaluations:
-    """Evaluation every ``eval_every`` steps on the unchanged env, each step at most once."""
+    """Evaluation every ``eval_every`` steps on the unchanged env, each step at most once.
+
+    With ``model`` (step -> the model file's contents), the model of the best evaluation so
+    far is kept in ``best_model.pt``: off-policy learners on Hopper and Walker2d often score
+    far lower at the end of a run than at their best, and a teacher is wanted at its best.
+    """
 
     def __init__(self, files: RunFiles, config: Any, policy: Callable[[np.ndarray], np.ndarray],
-                 train_env: gym.Env, progress: Progress) -> None:  # fmt: skip
+                 train_env: gym.Env, progress: Progress,
+                 model: Callable[[int], dict[str, Any]] | None = None) -> None:  # fmt: skip
         self.files, self.config, self.policy = files, config, policy
         self.env = make_env(config.env_id, config.env_kwargs)  # never through SnapshotReset
-        self.train_env, self.progress = train_env, progress
-        self.done = set(files.evaluated_steps())
+        self.train_env, self.progress, self.model = train_env, progress, model
+        done = files.evaluated_returns()  # after a resume: only those up to the checkpoint
+        self.done = set(done)
+        self.best = max(done.values(), default=-np.inf)
 
     def __call__(self, step: int, wall_time: float) -> None:
         if step % self.config.eval_every or step in self.done:
@@ -430,6 +483,11 @@ class Evaluations:
         self.files.log_evaluation(step, returns, lengths, wall_time, in_phase)
         self.done.add(step)
         self.progress.last_eval = float(returns.mean())
+        if self.model is not None and returns.mean() > self.best:
+            self.best = float(returns.mean())
+            selected = (f"the best of the run's evaluations ({self.config.eval_episodes} episodes every "
+                        f"{self.config.eval_every} steps): {self.best:.1f} at step {step} of the run")  # fmt: skip
+            save_atomic({**self.model(step), "selected": selected}, self.files.best_model)
 
     def close(self) -> None:
         self.env.close()
@@ -450,11 +508,41 @@ def start_run(files: RunFiles, checkpointer: Checkpointer, env: gym.Env, seed: i
 
 
 def model_header(algorithm: str, config: Any, obs_dim: int, act_dim: int, low: np.ndarray, high: np.ndarray,
-                 steps: int) -> dict[str, Any]:  # fmt: skip
-    """What every saved model starts with: enough to check it against an env."""
+                 steps: int, trained_from: str = "") -> dict[str, Any]:  # fmt: skip
+    """What every saved model starts with: enough to check it against an env.
+
+    ``steps`` counts every step the networks were trained for, those of a model they were
+    started from (``trained_from``, its description) included.
+    """
     return {"algorithm": algorithm, "env_id": config.env_id, "env_kwargs": json.dumps(config.env_kwargs),
             "obs_dim": obs_dim, "act_dim": act_dim, "low": torch.as_tensor(low), "high": torch.as_tensor(high),
-            "steps": steps, "seed": config.seed}  # fmt: skip
+            "steps": steps, "seed": config.seed, "trained_from": trained_from}  # fmt: skip
+
+
+def load_initial_networks(path: str, algorithm: str, config: Any, networks: dict[str, torch.nn.Module]) -> tuple[int, str]:
+    """Load ``networks`` from a saved model of the same algorithm and env, to fine-tune it.
+
+    Returns the steps the model was trained for and a one-line description of it.
+    """
+    try:
+        saved = torch.load(path, weights_only=True, map_location="cpu")
+    except FileNotFoundError:
+        raise FileNotFoundError(f"init_from: no model at {path}") from None
+    except Exception as error:
+        raise ValueError(f"init_from: {path} is not a readable model ({type(error).__name__})") from None
+    if not isinstance(saved, dict) or saved.get("algorithm") != algorithm:
+        found = saved.get("algorithm") if isinstance(saved, dict) else type(saved).__name__
+        raise ValueError(f"init_from: {path} holds a {found} model, not a {algorithm} one")
+    if saved.get("env_id") != config.env_id:
+        raise ValueError(f"init_from: {path} was trained on {saved.get('env_id')}, not {config.env_id}")
+    for name, network in networks.items():
+        try:
+            network.load_state_dict(saved[name])
+        except (KeyError, RuntimeError) as error:
+            raise ValueError(f"init_from: {path} has no {name} that fits ({type(error).__name__})") from None
+    steps = int(saved.get("steps", 0))
+    earlier = saved.get("trained_from") or ""
+    return steps, f"{path} ({steps} steps{'; ' + earlier if earlier else ''})"
 
 
 def finish_run(files: RunFiles, evaluations: Evaluations, checkpointer: Checkpointer, progress: Progress,

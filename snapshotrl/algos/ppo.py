@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium as gym
 import numpy as np
@@ -122,16 +122,104 @@ class Agent(nn.Module):
     def get_action_and_value(self, x: torch.Tensor, action: torch.Tensor | None = None):
         action_mean = self.actor_mean(x)
         action_logstd = self.actor_logstd.expand_as(action_mean)
-        probs = Normal(action_mean, torch.exp(action_logstd))
+        probs = Normal(action_mean, torch.exp(action_logstd), validate_args=False)  # checks cost more than the math
         if action is None:
             action = probs.sample()
         return action, probs.log_prob(action).sum(1), probs.entropy().sum(1), self.critic(x)
 
+    def numpy_forward(self) -> tuple[Callable[[np.ndarray], tuple[np.ndarray, float, float]], Callable[[np.ndarray], float]]:
+        """(act, value) for one normalised observation, computed by numpy on views of the
+        weights (CPU only): ``act`` returns (sampled action, its log-probability, V(obs)) as
+        ``get_action_and_value`` does, drawing the sample from torch's generator the same way;
+        ``value`` returns V(obs). For one observation torch's per-call overhead is several
+        times the arithmetic. The views stay current: optimizers and ``load_state_dict`` work
+        in place.
+        """
+        actor = [common.numpy_layer(self.actor_mean[i]) for i in (0, 2, 4)]
+        critic = [common.numpy_layer(self.critic[i]) for i in (0, 2, 4)]
+        log_std = self.actor_logstd.detach().numpy()[0]
+        half_log_2pi = np.float32(0.5 * np.log(2 * np.pi))
+
+        def mlp(layers, x: np.ndarray) -> np.ndarray:
+            (w1, b1), (w2, b2), (w3, b3) = layers
+            return np.tanh(np.tanh(x @ w1 + b1) @ w2 + b2) @ w3 + b3
+
+        def act(obs: np.ndarray) -> tuple[np.ndarray, float, float]:
+            mean = mlp(actor, obs)
+            std = np.exp(log_std)
+            action = mean + std * torch.randn(len(mean)).numpy()
+            log_prob = (-((action - mean) ** 2) / (2 * std**2) - log_std - half_log_2pi).sum()
+            return action, float(log_prob), float(mlp(critic, obs)[0])
+
+        def value(obs: np.ndarray) -> float:
+            return float(mlp(critic, obs)[0])
+
+        return act, value
+
+
+def update(agent: Agent, optimizer: torch.optim.Optimizer, rollout: dict[str, torch.Tensor], config: PPOConfig,
+           generator: torch.Generator) -> dict[str, torch.Tensor]:  # fmt: skip
+    """CleanRL's PPO update on one rollout (``obs``, ``actions``, ``logprobs``, ``values``,
+    ``advantages``, ``returns``): ``update_epochs`` passes over shuffled minibatches of the
+    clipped surrogate, clipped value loss and entropy bonus. Returns the last minibatch's
+    statistics, as tensors (reading them out would sync)."""
+    batch_size = len(rollout["obs"])
+    minibatch_size = batch_size // config.num_minibatches
+    clipfracs = []
+    for _ in range(config.update_epochs):
+        order = torch.randperm(batch_size, generator=generator)
+        for begin in range(0, batch_size, minibatch_size):
+            mb = order[begin : begin + minibatch_size]
+            _, newlogprob, entropy, newvalue = agent.get_action_and_value(rollout["obs"][mb], rollout["actions"][mb])
+            logratio = newlogprob - rollout["logprobs"][mb]
+            ratio = logratio.exp()
+            with torch.no_grad():
+                approx_kl = ((ratio - 1) - logratio).mean()  # http://joschu.net/blog/kl-approx.html
+                clipfracs.append(((ratio - 1.0).abs() > config.clip_coef).float().mean())
+            mb_advantages = rollout["advantages"][mb]
+            if config.norm_adv:
+                mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
+            pg_loss = torch.max(-mb_advantages * ratio,
+                                -mb_advantages * torch.clamp(ratio, 1 - config.clip_coef, 1 + config.clip_coef)).mean()  # fmt: skip
+            newvalue = newvalue.view(-1)
+            mb_returns, mb_values = rollout["returns"][mb], rollout["values"][mb]
+            if config.clip_vloss:
+                v_loss_unclipped = (newvalue - mb_returns) ** 2
+                v_clipped = mb_values + torch.clamp(newvalue - mb_values, -config.clip_coef, config.clip_coef)
+                v_loss = 0.5 * torch.max(v_loss_unclipped, (v_clipped - mb_returns) ** 2).mean()
+            else:
+                v_loss = 0.5 * ((newvalue - mb_returns) ** 2).mean()
+            loss = pg_loss - config.ent_coef * entropy.mean() + v_loss * config.vf_coef
+            optimizer.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm, foreach=True)
+            optimizer.step()
+        if config.target_kl and approx_kl > config.target_kl:  # once per epoch, as CleanRL
+            break
+    return {"value_loss": v_loss.detach(), "approx_kl": approx_kl, "clipfrac": torch.stack(clipfracs).mean()}
+
+
+def advantages_and_returns(rewards: np.ndarray, values: np.ndarray, dones: np.ndarray, next_value: float,
+                           next_done: float, gamma: float, gae_lambda: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """GAE(lambda) over one rollout, as CleanRL computes it (in float32); ``dones[t]`` is 1 when
+    the step t observation began a new episode."""
+    f32 = np.float32
+    advantages = np.zeros_like(rewards)
+    lastgaelam = f32(0.0)
+    gamma, gae_lambda = f32(gamma), f32(gae_lambda)
+    for t in reversed(range(len(rewards))):
+        if t == len(rewards) - 1:
+            nextnonterminal, nextvalues = f32(1.0) - f32(next_done), f32(next_value)
+        else:
+            nextnonterminal, nextvalues = f32(1.0) - dones[t + 1], values[t + 1]
+        delta = rewards[t] + gamma * nextvalues * nextnonterminal - values[t]
+        advantages[t] = lastgaelam = delta + gamma * gae_lambda * nextnonterminal * lastgaelam
+    return advantages, advantages + values
+
 
 def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: bool = False) -> Path:
     """Train, writing the run's files to ``config.out``; returns the path of the final model."""
-    if config.threads:
-        torch.set_num_threads(config.threads)
+    common.set_up_torch(config)
     device = torch.device(config.device)
     # total_timesteps sets the learning-rate schedule: a resumed PPO run may not change it.
     files = common.RunFiles(config.out, config, "ppo", resume, may_change=())
@@ -145,13 +233,12 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))
     low, high = space.low, space.high
     batch_size = config.num_steps
-    minibatch_size = batch_size // config.num_minibatches
     num_iterations = config.total_timesteps // batch_size
     if num_iterations < 1:
         raise ValueError(f"total_timesteps ({config.total_timesteps}) is less than one rollout ({batch_size})")
 
     agent = Agent(obs_dim, act_dim).to(device)
-    optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate, eps=1e-5)
+    optimizer = common.adam(agent.parameters(), config.learning_rate, eps=1e-5)
     obs_rms, return_rms = RunningMeanStd((obs_dim,)), RunningMeanStd(())
     discounted_return = np.zeros(1)  # NormalizeReward's running discounted reward
 
@@ -163,6 +250,10 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
     def observe(raw_obs: np.ndarray) -> np.ndarray:
         obs_rms.update(raw_obs)
         return normalize_obs(raw_obs, obs_rms)
+
+    def model(step: int) -> dict:  # the model file's contents: the normalisation goes with it
+        return {**common.model_header("ppo", config, obs_dim, act_dim, low, high, step),
+                "agent": agent.state_dict(), "obs_rms": obs_rms.state_dict(), "return_rms": return_rms.state_dict()}
 
     modules = {"agent": agent, "optimizer": optimizer}
     state = {"next_done": 0.0}  # 1.0 when the rollout's last step ended an episode
@@ -180,10 +271,22 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
     else:
         next_obs = observe(raw_obs)
     progress = common.Progress(num_iterations * batch_size, start, f"ppo {config.method} {config.env_id}", config.progress)
-    evaluations = common.Evaluations(files, config, act, env, progress)
+    evaluations = common.Evaluations(files, config, act, env, progress, model)
     clock = common.now() - wall_before
 
-    buffers = {name: torch.zeros((config.num_steps, *shape)) for name, shape in
+    def policy_step(obs: np.ndarray) -> tuple[np.ndarray, float, float]:  # (action, log pi, V) in torch
+        with torch.no_grad():
+            action, logprob, _, value = agent.get_action_and_value(torch.as_tensor(obs, device=device)[None])
+        return action[0].cpu().numpy(), float(logprob[0]), float(value[0, 0])
+
+    def value_of(obs: np.ndarray) -> float:
+        with torch.no_grad():
+            return float(agent.get_value(torch.as_tensor(obs, device=device)[None])[0, 0])
+
+    if device.type == "cpu":  # the same numbers without torch's per-call overhead
+        policy_step, value_of = agent.numpy_forward()
+
+    rollout = {name: np.zeros((config.num_steps, *shape), np.float32) for name, shape in
                (("obs", (obs_dim,)), ("actions", (act_dim,)), ("logprobs", ()), ("rewards", ()),
                 ("dones", ()), ("values", ()))}  # fmt: skip
     global_step = start
@@ -200,86 +303,38 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
         for step in range(config.num_steps):
             evaluations(global_step, common.now() - clock)
             global_step += 1
-            obs_tensor = torch.as_tensor(next_obs, device=device)[None]
-            buffers["obs"][step] = obs_tensor[0]
-            buffers["dones"][step] = next_done
-            with torch.no_grad():
-                action, logprob, _, value = agent.get_action_and_value(obs_tensor)
-            buffers["values"][step] = value[0, 0]
-            buffers["actions"][step] = action[0]
-            buffers["logprobs"][step] = logprob[0]
+            action, logprob, value = policy_step(next_obs)
+            rollout["obs"][step], rollout["dones"][step] = next_obs, next_done
+            rollout["actions"][step], rollout["logprobs"][step], rollout["values"][step] = action, logprob, value
 
-            raw_obs, reward, terminated, truncated, info = env.step(np.clip(action[0].cpu().numpy(), low, high))
+            raw_obs, reward, terminated, truncated, info = env.step(np.clip(action, low, high))
             files.log_episode(info, global_step)
             discounted_return[0] = discounted_return[0] * config.gamma * (1 - terminated) + float(reward)
             return_rms.update(discounted_return[0])
             reward = float(np.clip(reward / np.sqrt(return_rms.var + 1e-8), -10, 10))
             final_obs = observe(raw_obs)
             if truncated and not terminated:  # the return goes on: bootstrap from V(final obs)
-                with torch.no_grad():
-                    reward += config.gamma * float(agent.get_value(torch.as_tensor(final_obs, device=device)[None])[0, 0])
-            buffers["rewards"][step] = reward
+                reward += config.gamma * value_of(final_obs)
+            rollout["rewards"][step] = reward
             if terminated or truncated:
                 raw_obs, _ = env.reset()
                 next_obs, next_done = observe(raw_obs), 1.0
             else:
                 next_obs, next_done = final_obs, 0.0
 
-        with torch.no_grad():  # bootstrap value if not done; GAE
-            next_value = agent.get_value(torch.as_tensor(next_obs, device=device)[None]).reshape(1)
-            advantages = torch.zeros(config.num_steps)
-            lastgaelam = 0.0
-            for t in reversed(range(config.num_steps)):
-                if t == config.num_steps - 1:
-                    nextnonterminal, nextvalues = 1.0 - next_done, next_value
-                else:
-                    nextnonterminal, nextvalues = 1.0 - buffers["dones"][t + 1], buffers["values"][t + 1]
-                delta = buffers["rewards"][t] + config.gamma * nextvalues * nextnonterminal - buffers["values"][t]
-                advantages[t] = lastgaelam = delta + config.gamma * config.gae_lambda * nextnonterminal * lastgaelam
-            returns = advantages + buffers["values"]
-
-        b = {k: v.to(device) for k, v in buffers.items()}
-        b_advantages, b_returns = advantages.to(device), returns.to(device)
-        clipfracs = []
-        for _ in range(config.update_epochs):
-            order = torch.randperm(batch_size, generator=minibatch_generator)
-            for begin in range(0, batch_size, minibatch_size):
-                mb = order[begin : begin + minibatch_size]
-                _, newlogprob, entropy, newvalue = agent.get_action_and_value(b["obs"][mb], b["actions"][mb])
-                logratio = newlogprob - b["logprobs"][mb]
-                ratio = logratio.exp()
-                with torch.no_grad():
-                    approx_kl = ((ratio - 1) - logratio).mean()  # http://joschu.net/blog/kl-approx.html
-                    clipfracs.append(((ratio - 1.0).abs() > config.clip_coef).float().mean())
-                mb_advantages = b_advantages[mb]
-                if config.norm_adv:
-                    mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
-                pg_loss = torch.max(-mb_advantages * ratio,
-                                    -mb_advantages * torch.clamp(ratio, 1 - config.clip_coef, 1 + config.clip_coef)).mean()  # fmt: skip
-                newvalue = newvalue.view(-1)
-                if config.clip_vloss:
-                    v_loss_unclipped = (newvalue - b_returns[mb]) ** 2
-                    v_clipped = b["values"][mb] + torch.clamp(newvalue - b["values"][mb], -config.clip_coef, config.clip_coef)
-                    v_loss = 0.5 * torch.max(v_loss_unclipped, (v_clipped - b_returns[mb]) ** 2).mean()
-                else:
-                    v_loss = 0.5 * ((newvalue - b_returns[mb]) ** 2).mean()
-                loss = pg_loss - config.ent_coef * entropy.mean() + v_loss * config.vf_coef
-                optimizer.zero_grad()
-                loss.backward()
-                nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm)
-                optimizer.step()
-            if config.target_kl and approx_kl > config.target_kl:  # once per epoch, as CleanRL
-                break
-        files.scalar("losses/value_loss", v_loss.item(), global_step)
-        files.scalar("losses/approx_kl", approx_kl.item(), global_step)
-        files.scalar("losses/clipfrac", torch.stack(clipfracs).mean().item(), global_step)
+        advantages, returns = advantages_and_returns(rollout["rewards"], rollout["values"], rollout["dones"],
+                                                     value_of(next_obs), next_done, config.gamma, config.gae_lambda)
+        batch = {name: torch.from_numpy(rollout[name]).to(device) for name in ("obs", "actions", "logprobs", "values")}
+        batch["advantages"], batch["returns"] = torch.from_numpy(advantages).to(device), torch.from_numpy(returns).to(device)
+        stats = update(agent, optimizer, batch, config, minibatch_generator)
+        files.scalar("losses/value_loss", stats["value_loss"].item(), global_step)
+        files.scalar("losses/approx_kl", stats["approx_kl"].item(), global_step)
+        files.scalar("losses/clipfrac", stats["clipfrac"].item(), global_step)
         progress.steps_done(global_step, files, every=batch_size)
 
     state["next_done"] = next_done
-    model = {**common.model_header("ppo", config, obs_dim, act_dim, low, high, global_step),
-             "agent": agent.state_dict(), "obs_rms": obs_rms.state_dict(), "return_rms": return_rms.state_dict()}
     return common.finish_run(files, evaluations, checkpointer, progress, env, global_step, common.now() - clock,
-                             raw_obs, model)
+                             raw_obs, model(global_step))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium as gym
 import numpy as np
@@ -22,6 +22,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from snapshotrl.algos import common
+from snapshotrl.algos.ensemble import CriticEnsemble
 from snapshotrl.dataset import SnapshotDataset
 
 LOG_STD_MAX = 2
@@ -103,11 +104,77 @@ class Actor(nn.Module):
         mean = torch.tanh(mean) * self.action_scale + self.action_bias
         return action, log_prob, mean
 
+    def numpy_forward(self) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]:
+        """(deterministic action, sampled action) for one observation, computed by numpy on
+        views of the weights (CPU only); the sample's noise comes from torch's generator, as in
+        ``get_action``. For one observation torch's per-call overhead is several times the
+        arithmetic. The views stay current: optimizers and ``load_state_dict`` work in place.
+        """
+        (w1, b1), (w2, b2), (w_mean, b_mean), (w_std, b_std) = (
+            common.numpy_layer(layer) for layer in (self.fc1, self.fc2, self.fc_mean, self.fc_logstd))
+        scale, bias = self.action_scale.numpy(), self.action_bias.numpy()
+
+        def features(obs: np.ndarray) -> np.ndarray:
+            x = np.maximum(np.asarray(obs, dtype=np.float32) @ w1 + b1, 0.0)
+            return np.maximum(x @ w2 + b2, 0.0)
+
+        def deterministic(obs: np.ndarray) -> np.ndarray:
+            return np.tanh(features(obs) @ w_mean + b_mean) * scale + bias
+
+        def sample(obs: np.ndarray) -> np.ndarray:
+            x = features(obs)
+            log_std = np.tanh(x @ w_std + b_std)
+            log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (log_std + 1)
+            noise = torch.randn(len(bias)).numpy()
+            return np.tanh(x @ w_mean + b_mean + np.exp(log_std) * noise) * scale + bias
+
+        return deterministic, sample
+
+
+def update_critics(actor: Actor, critics: CriticEnsemble, critics_target: CriticEnsemble,
+                   optimizer: torch.optim.Optimizer, batch: dict[str, torch.Tensor], alpha: torch.Tensor,
+                   gamma: float) -> torch.Tensor:  # fmt: skip
+    """One soft Q step on ``batch``: the target is the smaller target critic minus alpha log pi."""
+    with torch.no_grad():
+        next_actions, next_log_pi, _ = actor.get_action(batch["next_obs"])
+        min_qf_next = critics_target(batch["next_obs"], next_actions).min(0).values - alpha * next_log_pi.view(-1)
+        next_q = batch["rewards"] + (1 - batch["terminated"]) * gamma * min_qf_next
+    qf_a = critics(batch["obs"], batch["actions"])  # (2, batch): both critics at once
+    qf_loss = (qf_a - next_q).square().mean(1).sum()  # = mse(qf1) + mse(qf2)
+    optimizer.zero_grad()
+    qf_loss.backward()
+    optimizer.step()
+    return qf_loss.detach()
+
+
+def update_actor(actor: Actor, critics: CriticEnsemble, optimizer: torch.optim.Optimizer,
+                 batch: dict[str, torch.Tensor], alpha: torch.Tensor) -> torch.Tensor:  # fmt: skip
+    """One policy step through the smaller critic (its weights untouched)."""
+    pi, log_pi, _ = actor.get_action(batch["obs"])
+    min_qf_pi = critics(batch["obs"], pi, frozen=True).min(0).values
+    actor_loss = ((alpha * log_pi.view(-1)) - min_qf_pi).mean()
+    optimizer.zero_grad()
+    actor_loss.backward()
+    optimizer.step()
+    return actor_loss.detach()
+
+
+def update_alpha(actor: Actor, log_alpha: torch.Tensor, optimizer: torch.optim.Optimizer, obs: torch.Tensor,
+                 target_entropy: float) -> torch.Tensor:  # fmt: skip
+    """One step of automatic entropy tuning, on a fresh sample of the just-updated policy (as
+    CleanRL does); returns the new alpha, as a tensor (reading it out would sync)."""
+    with torch.no_grad():
+        _, log_pi, _ = actor.get_action(obs)
+    alpha_loss = (-log_alpha.exp() * (log_pi + target_entropy)).mean()
+    optimizer.zero_grad()
+    alpha_loss.backward()
+    optimizer.step()
+    return log_alpha.exp().detach()
+
 
 def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: bool = False) -> Path:
     """Train, writing the run's files to ``config.out``; returns the path of the final model."""
-    if config.threads:
-        torch.set_num_threads(config.threads)
+    common.set_up_torch(config)
     device = torch.device(config.device)
     files = common.RunFiles(config.out, config, "sac", resume)
     np_rng = np.random.default_rng(config.seed)
@@ -120,15 +187,15 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))
     low, high = space.low.astype(np.float32), space.high.astype(np.float32)
 
+    # Built in CleanRL's order from CleanRL's modules, so a seed gives CleanRL's initial weights;
+    # the two critics then train stacked as one ensemble (the same arithmetic, fewer calls).
     actor = Actor(obs_dim, act_dim, low, high).to(device)
-    qf1, qf2 = SoftQNetwork(obs_dim, act_dim).to(device), SoftQNetwork(obs_dim, act_dim).to(device)
-    qf1_target, qf2_target = SoftQNetwork(obs_dim, act_dim).to(device), SoftQNetwork(obs_dim, act_dim).to(device)
-    qf1_target.load_state_dict(qf1.state_dict())
-    qf2_target.load_state_dict(qf2.state_dict())
-    q_optimizer = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=config.q_lr)
-    actor_optimizer = torch.optim.Adam(list(actor.parameters()), lr=config.policy_lr)
-    modules: dict[str, Any] = {"actor": actor, "qf1": qf1, "qf2": qf2, "qf1_target": qf1_target,
-                               "qf2_target": qf2_target, "q_optimizer": q_optimizer, "actor_optimizer": actor_optimizer}  # fmt: skip
+    qf1, qf2 = SoftQNetwork(obs_dim, act_dim), SoftQNetwork(obs_dim, act_dim)
+    critics, critics_target = CriticEnsemble([qf1, qf2]).to(device), CriticEnsemble([qf1, qf2]).to(device)
+    q_optimizer = common.adam(critics.parameters(), config.q_lr)
+    actor_optimizer = common.adam(actor.parameters(), config.policy_lr)
+    modules: dict[str, Any] = {"actor": actor, "critics": critics, "critics_target": critics_target,
+                               "q_optimizer": q_optimizer, "actor_optimizer": actor_optimizer}  # fmt: skip
 
     # Automatic entropy tuning
     target_entropy = -float(act_dim)
@@ -146,6 +213,17 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
         with torch.no_grad():
             return actor.get_action(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])[2][0].cpu().numpy()
 
+    def explore(obs: np.ndarray) -> np.ndarray:  # a sampled action, for acting
+        with torch.no_grad():
+            return actor.get_action(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])[0][0].cpu().numpy()
+
+    if device.type == "cpu":  # the same actions without torch's per-call overhead
+        act, explore = actor.numpy_forward()
+
+    def model(step: int) -> dict:  # the model file's contents
+        return {**common.model_header("sac", config, obs_dim, act_dim, low, high, step),
+                "actor": actor.state_dict(), "qf1": critics.member_state_dict(0), "qf2": critics.member_state_dict(1)}
+
     checkpointer = common.Checkpointer(files, modules, np_rng, sample_generator, buffer,
                                        extra=lambda: {"log_alpha": log_alpha.detach().cpu()})  # fmt: skip
     start, wall_before, obs, extra = common.start_run(files, checkpointer, env, config.seed, resume)
@@ -155,7 +233,7 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
         if config.autotune:
             alpha = log_alpha.exp().detach()
     progress = common.Progress(config.total_timesteps, start, f"sac {config.method} {config.env_id}", config.progress)
-    evaluations = common.Evaluations(files, config, act, env, progress)
+    evaluations = common.Evaluations(files, config, act, env, progress, model)
     clock = common.now() - wall_before  # now() - clock: the run's wall time, across resumes
     for global_step in range(start, config.total_timesteps):
         evaluations(global_step, common.now() - clock)
@@ -165,9 +243,7 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
         if global_step < config.learning_starts:
             action = np_rng.uniform(low, high).astype(np.float32)
         else:
-            with torch.no_grad():
-                action = actor.get_action(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])[0]
-            action = action[0].cpu().numpy()
+            action = explore(obs)
         next_obs, reward, terminated, truncated, info = env.step(action)
         files.log_episode(info, global_step)
         # Bootstrap through truncation: only a real termination stops the target.
@@ -178,50 +254,22 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
 
         if global_step >= config.learning_starts:
             batch = buffer.sample(config.batch_size, sample_generator)
-            with torch.no_grad():
-                next_actions, next_log_pi, _ = actor.get_action(batch["next_obs"])
-                qf1_next = qf1_target(batch["next_obs"], next_actions)
-                qf2_next = qf2_target(batch["next_obs"], next_actions)
-                min_qf_next = torch.min(qf1_next, qf2_next) - alpha * next_log_pi
-                next_q = batch["rewards"] + (1 - batch["terminated"]) * config.gamma * min_qf_next.view(-1)
-            qf1_a = qf1(batch["obs"], batch["actions"]).view(-1)
-            qf2_a = qf2(batch["obs"], batch["actions"]).view(-1)
-            qf_loss = F.mse_loss(qf1_a, next_q) + F.mse_loss(qf2_a, next_q)
-            q_optimizer.zero_grad()
-            qf_loss.backward()
-            q_optimizer.step()
-
+            qf_loss = update_critics(actor, critics, critics_target, q_optimizer, batch, alpha, config.gamma)
             if global_step % config.policy_frequency == 0:  # TD3 delayed update
                 for _ in range(config.policy_frequency):  # compensate for the delay
-                    pi, log_pi, _ = actor.get_action(batch["obs"])
-                    min_qf_pi = torch.min(qf1(batch["obs"], pi), qf2(batch["obs"], pi))
-                    actor_loss = ((alpha * log_pi) - min_qf_pi).mean()
-                    actor_optimizer.zero_grad()
-                    actor_loss.backward()
-                    actor_optimizer.step()
+                    update_actor(actor, critics, actor_optimizer, batch, alpha)
                     if config.autotune:
-                        with torch.no_grad():
-                            _, log_pi, _ = actor.get_action(batch["obs"])
-                        alpha_loss = (-log_alpha.exp() * (log_pi + target_entropy)).mean()
-                        a_optimizer.zero_grad()
-                        alpha_loss.backward()
-                        a_optimizer.step()
-                        alpha = log_alpha.exp().detach()
+                        alpha = update_alpha(actor, log_alpha, a_optimizer, batch["obs"], target_entropy)
             if global_step % config.target_network_frequency == 0:
-                with torch.no_grad():
-                    for net, target in ((qf1, qf1_target), (qf2, qf2_target)):
-                        for param, target_param in zip(net.parameters(), target.parameters()):
-                            target_param.lerp_(param, config.tau)
+                common.polyak_update([(critics, critics_target)], config.tau)
             if global_step % 1000 == 0:
                 files.scalar("losses/qf_loss", qf_loss.item(), global_step)
                 files.scalar("losses/alpha", alpha.item(), global_step)
         progress.steps_done(global_step + 1, files)
 
     total = config.total_timesteps
-    model = {**common.model_header("sac", config, obs_dim, act_dim, low, high, total),
-             "actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict()}
     return common.finish_run(files, evaluations, checkpointer, progress, env, total, common.now() - clock, obs,
-                             model)
+                             model(total))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -22,6 +23,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from snapshotrl.algos import common
+from snapshotrl.algos.ensemble import CriticEnsemble
 from snapshotrl.dataset import SnapshotDataset
 
 
@@ -49,6 +51,10 @@ class TD3Config(common.RunConfig):
     """the frequency of training the policy (delayed)"""
     noise_clip: float = 0.5
     """noise clip parameter of the target policy smoothing regularization"""
+    init_from: str = ""
+    """fine-tune the actor and critics of this TD3 model.pt (same env): targets start as copies,
+    optimizers and replay buffer fresh, and the learning_starts steps act with the loaded actor
+    and exploration noise instead of at random"""
 
 
 class QNetwork(nn.Module):
@@ -74,16 +80,69 @@ class Actor(nn.Module):
         self.register_buffer("action_scale", torch.tensor((high - low) / 2.0, dtype=torch.float32))
         self.register_buffer("action_bias", torch.tensor((high + low) / 2.0, dtype=torch.float32))
 
+    @property
+    def low(self) -> torch.Tensor:
+        return self.action_bias - self.action_scale
+
+    @property
+    def high(self) -> torch.Tensor:
+        return self.action_bias + self.action_scale
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         x = F.relu(self.fc1(obs))
         x = F.relu(self.fc2(x))
         return torch.tanh(self.fc_mu(x)) * self.action_scale + self.action_bias
 
+    def numpy_forward(self) -> Callable[[np.ndarray], np.ndarray]:
+        """The action for one observation, computed by numpy on views of the weights (CPU only).
+
+        For one observation torch's per-call overhead (~40 µs here) is four times the
+        arithmetic. The views stay current: optimizers and ``load_state_dict`` write the
+        weights in place.
+        """
+        (w1, b1), (w2, b2), (w3, b3) = (common.numpy_layer(layer) for layer in (self.fc1, self.fc2, self.fc_mu))
+        scale, bias = self.action_scale.numpy(), self.action_bias.numpy()
+
+        def forward(obs: np.ndarray) -> np.ndarray:
+            x = np.maximum(np.asarray(obs, dtype=np.float32) @ w1 + b1, 0.0)
+            x = np.maximum(x @ w2 + b2, 0.0)
+            return np.tanh(x @ w3 + b3) * scale + bias
+
+        return forward
+
+
+
+def update_critics(critics: CriticEnsemble, critics_target: CriticEnsemble, actor_target: Actor,
+                   optimizer: torch.optim.Optimizer, batch: dict[str, torch.Tensor], config: TD3Config) -> torch.Tensor:  # fmt: skip
+    """One TD3 critic step on ``batch``: clipped double-Q target with target policy smoothing."""
+    with torch.no_grad():
+        clipped_noise = (torch.randn_like(batch["actions"]) * config.policy_noise).clamp(
+            -config.noise_clip, config.noise_clip
+        ) * actor_target.action_scale
+        next_actions = (actor_target(batch["next_obs"]) + clipped_noise).clamp(actor_target.low, actor_target.high)
+        min_qf_next = critics_target(batch["next_obs"], next_actions).min(0).values
+        next_q = batch["rewards"] + (1 - batch["terminated"]) * config.gamma * min_qf_next
+    qf_a = critics(batch["obs"], batch["actions"])  # (2, batch): both critics at once
+    qf_loss = (qf_a - next_q).square().mean(1).sum()  # = mse(qf1) + mse(qf2)
+    optimizer.zero_grad()
+    qf_loss.backward()
+    optimizer.step()
+    return qf_loss.detach()
+
+
+def update_actor(actor: Actor, critics: CriticEnsemble, optimizer: torch.optim.Optimizer,
+                 batch: dict[str, torch.Tensor]) -> torch.Tensor:  # fmt: skip
+    """One deterministic policy gradient step through the first critic (its weights untouched)."""
+    actor_loss = -critics(batch["obs"], actor(batch["obs"]), members=1, frozen=True).mean()
+    optimizer.zero_grad()
+    actor_loss.backward()
+    optimizer.step()
+    return actor_loss.detach()
+
 
 def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: bool = False) -> Path:
     """Train, writing the run's files to ``config.out``; returns the path of the final model."""
-    if config.threads:
-        torch.set_num_threads(config.threads)
+    common.set_up_torch(config)
     device = torch.device(config.device)
     files = common.RunFiles(config.out, config, "td3", resume)
     np_rng = np.random.default_rng(config.seed)
@@ -96,36 +155,49 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))
     low, high = space.low.astype(np.float32), space.high.astype(np.float32)
 
-    actor = Actor(obs_dim, act_dim, low, high).to(device)
-    qf1, qf2 = QNetwork(obs_dim, act_dim).to(device), QNetwork(obs_dim, act_dim).to(device)
-    actor_target = Actor(obs_dim, act_dim, low, high).to(device)
-    qf1_target, qf2_target = QNetwork(obs_dim, act_dim).to(device), QNetwork(obs_dim, act_dim).to(device)
+    # Built in CleanRL's order from CleanRL's modules, so a seed gives CleanRL's initial weights;
+    # the two critics then train stacked as one ensemble (the same arithmetic, fewer calls).
+    actor = Actor(obs_dim, act_dim, low, high)
+    qf1, qf2 = QNetwork(obs_dim, act_dim), QNetwork(obs_dim, act_dim)
+    actor_target = Actor(obs_dim, act_dim, low, high)
+    init_steps, trained_from = 0, ""
+    if config.init_from:
+        init_steps, trained_from = common.load_initial_networks(config.init_from, "td3", config,
+                                                                {"actor": actor, "qf1": qf1, "qf2": qf2})
     actor_target.load_state_dict(actor.state_dict())
-    qf1_target.load_state_dict(qf1.state_dict())
-    qf2_target.load_state_dict(qf2.state_dict())
-    q_optimizer = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=config.learning_rate)
-    actor_optimizer = torch.optim.Adam(list(actor.parameters()), lr=config.learning_rate)
+    actor, actor_target = actor.to(device), actor_target.to(device)
+    critics = CriticEnsemble([qf1, qf2]).to(device)
+    critics_target = CriticEnsemble([qf1, qf2]).to(device)
+    q_optimizer = common.adam(critics.parameters(), config.learning_rate)
+    actor_optimizer = common.adam(actor.parameters(), config.learning_rate)
     # Sized by buffer_size alone (numpy allocates lazily), so a run extended on resume keeps it.
     buffer = common.ReplayBuffer(config.buffer_size, obs_dim, act_dim, config.device)
     action_scale = actor.action_scale.cpu().numpy()
 
-    def act(obs: np.ndarray) -> np.ndarray:
+    def act(obs: np.ndarray) -> np.ndarray:  # the deterministic action, for acting and evaluation
         with torch.no_grad():
             return actor(torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0))[0].cpu().numpy()
 
-    modules = {"actor": actor, "qf1": qf1, "qf2": qf2, "actor_target": actor_target, "qf1_target": qf1_target,
-               "qf2_target": qf2_target, "q_optimizer": q_optimizer, "actor_optimizer": actor_optimizer}
+    if device.type == "cpu":
+        act = actor.numpy_forward()  # the same action without torch's per-call overhead
+
+    def model(step: int) -> dict:  # the model file's contents, critics in CleanRL's layout
+        return {**common.model_header("td3", config, obs_dim, act_dim, low, high, init_steps + step, trained_from),
+                "actor": actor.state_dict(), "qf1": critics.member_state_dict(0), "qf2": critics.member_state_dict(1)}
+
+    modules = {"actor": actor, "critics": critics, "actor_target": actor_target, "critics_target": critics_target,
+               "q_optimizer": q_optimizer, "actor_optimizer": actor_optimizer}  # fmt: skip
     checkpointer = common.Checkpointer(files, modules, np_rng, sample_generator, buffer)
     start, wall_before, obs, _ = common.start_run(files, checkpointer, env, config.seed, resume)
     progress = common.Progress(config.total_timesteps, start, f"td3 {config.method} {config.env_id}", config.progress)
-    evaluations = common.Evaluations(files, config, act, env, progress)
+    evaluations = common.Evaluations(files, config, act, env, progress, model)
     clock = common.now() - wall_before  # now() - clock: the run's wall time, across resumes
     for global_step in range(start, config.total_timesteps):
         evaluations(global_step, common.now() - clock)
         if global_step % config.checkpoint_every == 0 and global_step > start:
             checkpointer.save(global_step, common.now() - clock, env, obs)
 
-        if global_step < config.learning_starts:
+        if global_step < config.learning_starts and not config.init_from:
             action = np_rng.uniform(low, high).astype(np.float32)
         else:
             action = act(obs)
@@ -140,33 +212,10 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
 
         if global_step >= config.learning_starts:
             batch = buffer.sample(config.batch_size, sample_generator)
-            with torch.no_grad():
-                clipped_noise = (torch.randn_like(batch["actions"]) * config.policy_noise).clamp(
-                    -config.noise_clip, config.noise_clip
-                ) * actor_target.action_scale
-                next_actions = (actor_target(batch["next_obs"]) + clipped_noise).clamp(
-                    actor.action_bias - actor.action_scale, actor.action_bias + actor.action_scale
-                )
-                qf1_next = qf1_target(batch["next_obs"], next_actions)
-                qf2_next = qf2_target(batch["next_obs"], next_actions)
-                min_qf_next = torch.min(qf1_next, qf2_next).view(-1)
-                next_q = batch["rewards"] + (1 - batch["terminated"]) * config.gamma * min_qf_next
-            qf1_a = qf1(batch["obs"], batch["actions"]).view(-1)
-            qf2_a = qf2(batch["obs"], batch["actions"]).view(-1)
-            qf_loss = F.mse_loss(qf1_a, next_q) + F.mse_loss(qf2_a, next_q)
-            q_optimizer.zero_grad()
-            qf_loss.backward()
-            q_optimizer.step()
-
+            qf_loss = update_critics(critics, critics_target, actor_target, q_optimizer, batch, config)
             if global_step % config.policy_frequency == 0:
-                actor_loss = -qf1(batch["obs"], actor(batch["obs"])).mean()
-                actor_optimizer.zero_grad()
-                actor_loss.backward()
-                actor_optimizer.step()
-                with torch.no_grad():
-                    for net, target in ((actor, actor_target), (qf1, qf1_target), (qf2, qf2_target)):
-                        for param, target_param in zip(net.parameters(), target.parameters()):
-                            target_param.lerp_(param, config.tau)
+                actor_loss = update_actor(actor, critics, actor_optimizer, batch)
+                common.polyak_update([(actor, actor_target), (critics, critics_target)], config.tau)
                 if global_step % 1000 < config.policy_frequency:  # .item() syncs: rarely
                     files.scalar("losses/actor_loss", actor_loss.item(), global_step)
             if global_step % 1000 == 0:
@@ -174,10 +223,8 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
         progress.steps_done(global_step + 1, files)
 
     total = config.total_timesteps
-    model = {**common.model_header("td3", config, obs_dim, act_dim, low, high, total),
-             "actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict()}
     return common.finish_run(files, evaluations, checkpointer, progress, env, total, common.now() - clock, obs,
-                             model)
+                             model(total))
 
 
 def main(argv: list[str] | None = None) -> None:

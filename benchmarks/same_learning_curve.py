@@ -39,6 +39,7 @@ def reference_checkout(commit: str) -> Path:
 
 
 def run(code: Path, algo: str, env: str, seed: int, steps: int, out: Path, precision: str | None) -> Path:
+    out = out.resolve()  # the run's working directory is its code's checkout
     if (out / "model.pt").exists():
         return out
     command = [sys.executable, "-W", "ignore", "-m", f"snapshotrl.algos.{algo}", "--env-id", env, "--seed",

@@ -14,8 +14,8 @@ rollouts). Evaluation and checkpoints are kept out of these runs and measured on
 Besides steps per second, the table shows where snapshotrl's wall time goes, measured with
 timers put around its pieces (the algorithms are not changed for it): env stepping, action
 selection, updates (replay sampling included), the S3RL wrapper's own work (in the s3rl run:
-SnapshotReset's step and reset time minus the inner env's), and what is left (the loop's own
-bookkeeping). Evaluation is priced as the protocol runs it at its most expensive: 3 episodes
+SnapshotReset's step time minus the inner env's, the median per step times the steps, and its
+resets' time beyond the inner env's), and what is left (the loop's own bookkeeping). Evaluation is priced as the protocol runs it at its most expensive: 3 episodes
 of 1,000 steps every 5,000 training steps.
 """
 
@@ -47,6 +47,7 @@ class Clock:
     def __init__(self) -> None:
         self.seconds: dict[str, float] = {}
         self.last_end: dict[str, float] = {}
+        self.step_times: dict[str, list[float]] = {}  # per step, in the window
         self.at_window: dict[str, float] = {}
         self.window_start = self.window_end = None
         self.env_steps = 0
@@ -84,6 +85,8 @@ def time_env_calls(env: gym.Env, clock: Clock, piece: str, open_at: int | None =
         result = step(action)
         end = time.perf_counter()
         clock.add(piece, end - start)
+        if clock.window_start is not None:
+            clock.step_times.setdefault(piece, []).append(end - start)
         if open_at is not None:
             clock.env_steps += 1
             if clock.env_steps == open_at:
@@ -91,7 +94,17 @@ def time_env_calls(env: gym.Env, clock: Clock, piece: str, open_at: int | None =
             clock.window_end = end
         return result
 
-    env.step, env.reset = timed_step, clock.timed(piece, reset)
+    def timed_reset(**kwargs):
+        start = time.perf_counter()
+        result = reset(**kwargs)
+        end = time.perf_counter()
+        clock.add(piece, end - start)
+        if clock.window_start is not None:
+            clock.step_times.setdefault(f"{piece} reset", []).append(end - start)
+        return result
+
+    env.step, env.reset = timed_step, timed_reset
+
 
 
 def snapshots_for(env_id: str):
@@ -149,7 +162,7 @@ def instrumented(algo: str, clock: Clock, open_at: int):
             return clock.timed("action selection", forward)
         if algo == "sac":
             return forward[0], clock.timed("action selection", forward[1])
-        return clock.timed("action selection", forward[0]), forward[1]  # ppo: (act, value)
+        return clock.timed("action selection", forward[0]), *forward[1:]  # ppo: (act, value, mean)
 
     patches.append(mock.patch.object(actor_class, "numpy_forward", timed_numpy_forward))
     with contextlib.ExitStack() as stack:
@@ -158,14 +171,17 @@ def instrumented(algo: str, clock: Clock, open_at: int):
         yield
 
 
-def run_ours(algo: str, env_id: str, steps: int, method: str, threads: int, device: str, dataset) -> dict[str, Any]:
+def run_ours(algo: str, env_id: str, steps: int, method: str, threads: int, device: str, dataset,
+             precision: str, plain_reset: float = 0.0) -> dict[str, Any]:  # fmt: skip
+    """SPS and shares of one run; ``plain_reset``: the seconds of a plain reset (from a baseline run)."""
     from snapshotrl.experiment import algorithm
 
     config_type, train = algorithm(algo)
     clock = Clock()
     with tempfile.TemporaryDirectory() as out:
         settings = {"env_id": env_id, "method": method, "phase_steps": 10**9, "truncate": 100, "progress": False,
-                    "checkpoint_every": 10**9, "threads": threads, "device": device, "out": str(Path(out) / "run")}
+                    "checkpoint_every": 10**9, "threads": threads, "device": device, "out": str(Path(out) / "run"),
+                    "matmul_precision": precision}
         if algo == "ppo":
             total, open_at = -(-steps // PPO_ROLLOUT) * PPO_ROLLOUT, 1
         else:
@@ -181,17 +197,28 @@ def run_ours(algo: str, env_id: str, steps: int, method: str, threads: int, devi
     wall = clock.window_end - clock.window_start
     shares = {piece: clock.in_window(piece) / wall for piece in ("env", "action selection", "updates")}
     if method != "baseline":
-        shares["s3rl wrapper"] = (clock.in_window("env+wrapper") - clock.in_window("env")) / wall
+        # Per step, the wrapper's own time is its step's minus the inner step's. A garbage-collector
+        # pause or a scheduler hiccup can land in either; the median keeps them out.
+        outer, inner = (np.array(clock.step_times[piece]) for piece in ("env+wrapper", "env"))
+        n = min(len(outer), len(inner))
+        shares["s3rl wrapper"] = float(np.median(outer[-n:] - inner[-n:])) * n / wall
+        # A snapshot start replaces the plain reset the run would have made: what it costs beyond one.
+        resets = np.array(clock.step_times.get("env+wrapper reset", []))
+        inner_resets = np.sum(clock.step_times.get("env reset", []))
+        extra = np.sum(resets) - inner_resets - len(resets) * plain_reset
+        shares["s3rl resets"] = max(float(extra), 0.0) / wall
     shares["rest"] = 1.0 - sum(shares.values())
     sps = timed_steps / wall
     # Evaluation at its most expensive: 3 episodes of 1,000 steps every 5,000 steps, priced per
     # step from the evaluations this run made (the same code and action function as a real run).
     per_eval_step = clock.seconds["evaluation"] / clock.seconds["evaluation steps"]
     eval_seconds, train_seconds = 3 * 1000 * per_eval_step, 5000 / sps
-    return {"sps": sps, "shares": shares, "evaluation": eval_seconds / (eval_seconds + train_seconds)}
+    plain = clock.step_times.get("env reset", []) if method == "baseline" else []
+    return {"sps": sps, "shares": shares, "evaluation": eval_seconds / (eval_seconds + train_seconds),
+            "plain_reset": float(np.median(plain)) if len(plain) else 0.0}
 
 
-def run_sb3(algo: str, env_id: str, steps: int, device: str) -> float:
+def run_sb3(algo: str, env_id: str, steps: int, device: str, precision: str) -> float:
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.noise import NormalActionNoise
@@ -208,6 +235,7 @@ def run_sb3(algo: str, env_id: str, steps: int, device: str) -> float:
             self.end = time.perf_counter()
             return True
 
+    torch.set_float32_matmul_precision(precision)
     env = gym.make(env_id)
     if algo == "ppo":
         total = -(-steps // PPO_ROLLOUT) * PPO_ROLLOUT
@@ -241,6 +269,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3000, help="timed learning steps per run")
     parser.add_argument("--threads", type=int, default=1, help="torch threads, for both libraries")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--matmul-precision", default="highest", choices=["highest", "high", "medium"],
+                        help="float32 matrix-product precision, for both libraries (medium: bfloat16 on AMX CPUs)")
     parser.add_argument("--no-sb3", action="store_true", help="only snapshotrl's runs")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -252,23 +282,28 @@ def main() -> None:
     import snapshotrl
 
     print(f"snapshotrl {snapshotrl.__version__}, Stable-Baselines3 {stable_baselines3.__version__}, torch "
-          f"{torch.__version__}, {platform.machine()}, {torch.get_num_threads()} torch thread(s), device {args.device}")  # fmt: skip
+          f"{torch.__version__}, {platform.machine()}, {torch.get_num_threads()} torch thread(s), device {args.device}, "
+          f"matmul precision {args.matmul_precision}")  # fmt: skip
     header = (f"{'env':<12} {'algo':<4} {'ours SPS':>9} {'s3rl SPS':>9} {'SB3 SPS':>8} {'ratio':>6} | "
-              f"{'env':>5} {'act':>5} {'update':>6} {'rest':>5} | {'wrapper':>7} | {'eval':>5}")  # fmt: skip
+              f"{'env':>5} {'act':>5} {'update':>6} {'rest':>5} | {'wrapper':>7} {'resets':>7} | {'eval':>5}")  # fmt: skip
     print(header, flush=True)
     for env_id in args.envs:
         dataset = snapshots_for(env_id)
         for algo in args.algos:
-            ours = run_ours(algo, env_id, args.steps, "baseline", args.threads, args.device, None)
-            s3rl = run_ours(algo, env_id, args.steps, "s3rl", args.threads, args.device, dataset)
-            sb3 = float("nan") if args.no_sb3 else run_sb3(algo, env_id, args.steps, args.device)
+            run = (algo, env_id, args.steps)
+            ours = run_ours(*run, "baseline", args.threads, args.device, None, args.matmul_precision)
+            s3rl = run_ours(*run, "s3rl", args.threads, args.device, dataset, args.matmul_precision,
+                            ours["plain_reset"])
+            sb3 = float("nan") if args.no_sb3 else run_sb3(*run, args.device, args.matmul_precision)
             shares = ours["shares"]
             print(f"{env_id:<12} {algo:<4} {ours['sps']:>9.0f} {s3rl['sps']:>9.0f} {sb3:>8.0f} "
                         f"{ours['sps'] / sb3:>5.2f}x | {shares['env']:>5.1%} {shares['action selection']:>5.1%} "
-                        f"{shares['updates']:>6.1%} {shares['rest']:>5.1%} | {s3rl['shares']['s3rl wrapper']:>7.2%} | "
+                        f"{shares['updates']:>6.1%} {shares['rest']:>5.1%} | {s3rl['shares']['s3rl wrapper']:>7.2%} "
+                  f"{s3rl['shares']['s3rl resets']:>7.2%} | "
                         f"{ours['evaluation']:>5.1%}", flush=True)  # fmt: skip
     print("\nratio: ours / SB3 (baseline runs). env, act, update, rest: shares of our baseline run's wall time. "
-          "wrapper: SnapshotReset's own share of the s3rl run's wall time. eval: the share 3 evaluation "
+          "wrapper: SnapshotReset's own share of the s3rl run's wall time (per step); resets: what its snapshot "
+          "starts cost beyond the plain resets they replace (0: no more). eval: the share 3 evaluation "
           "episodes of 1,000 steps every 5,000 steps would take.")  # fmt: skip
 
 

@@ -255,8 +255,8 @@ def test_ppo_bootstraps_truncated_episodes(tmp_path, monkeypatch):
     real = ppo.Agent.numpy_forward
 
     def spy(self):
-        act, value = real(self)
-        return act, lambda obs: added.append(obs.shape) or value(obs)
+        act, value, mean = real(self)
+        return act, lambda obs: added.append(obs.shape) or value(obs), mean
 
     monkeypatch.setattr(ppo.Agent, "numpy_forward", spy)
     ppo.train(tiny(ppo, env_id="Pendulum-v1", total_timesteps=300, eval_every=300, out=str(tmp_path),

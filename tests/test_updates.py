@@ -214,7 +214,7 @@ def test_ppo_numpy_rollout_step_is_get_action_and_value():
         agent = ppo.Agent(OBS, act_dim)
         with torch.no_grad():
             agent.actor_logstd.fill_(-0.3)
-        act, value = agent.numpy_forward()
+        act, value, mean = agent.numpy_forward()
         for obs in np.random.default_rng(act_dim).normal(size=(5, OBS)).astype(np.float32):
             torch.manual_seed(9)
             with torch.no_grad():
@@ -225,6 +225,9 @@ def test_ppo_numpy_rollout_step_is_get_action_and_value():
             assert np_logprob == pytest.approx(float(logprob[0]), rel=1e-5, abs=1e-5)
             assert np_value == pytest.approx(float(v[0, 0]), rel=1e-5, abs=1e-5)
             assert value(obs) == np_value
+            with torch.no_grad():
+                np.testing.assert_allclose(mean(obs), agent.actor_mean(torch.as_tensor(obs)[None])[0].numpy(),
+                                           rtol=1e-5, atol=1e-6)  # fmt: skip
 
 
 def test_ppo_advantages_match_cleanrl():

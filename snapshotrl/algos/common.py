@@ -409,7 +409,6 @@ def now() -> float:
     return time.perf_counter()
 
 
-
 # --------------------------------------------------------------------------------------
 # Checkpoints of a whole run
 

@@ -55,7 +55,7 @@ class CriticEnsemble(nn.Module):
                 weight, bias = weight.detach(), bias.detach()
             x = torch.baddbmm(bias, x, weight)
             if i < len(LAYERS) - 1:
-                x = torch.relu(x)
+                x = torch.relu_(x)  # in place: baddbmm needs its inputs for backward, not its output
         return x.squeeze(-1)
 
     def member_state_dict(self, i: int) -> dict[str, torch.Tensor]:

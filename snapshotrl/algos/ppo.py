@@ -127,11 +127,12 @@ class Agent(nn.Module):
             action = probs.sample()
         return action, probs.log_prob(action).sum(1), probs.entropy().sum(1), self.critic(x)
 
-    def numpy_forward(self) -> tuple[Callable[[np.ndarray], tuple[np.ndarray, float, float]], Callable[[np.ndarray], float]]:
-        """(act, value) for one normalised observation, computed by numpy on views of the
+    def numpy_forward(self) -> tuple[Callable[[np.ndarray], tuple[np.ndarray, float, float]],
+                                     Callable[[np.ndarray], float], Callable[[np.ndarray], np.ndarray]]:  # fmt: skip
+        """(act, value, mean) for one normalised observation, computed by numpy on views of the
         weights (CPU only): ``act`` returns (sampled action, its log-probability, V(obs)) as
         ``get_action_and_value`` does, drawing the sample from torch's generator the same way;
-        ``value`` returns V(obs). For one observation torch's per-call overhead is several
+        ``value`` returns V(obs); ``mean`` the deterministic action. For one observation torch's per-call overhead is several
         times the arithmetic. The views stay current: optimizers and ``load_state_dict`` work
         in place.
         """
@@ -154,7 +155,10 @@ class Agent(nn.Module):
         def value(obs: np.ndarray) -> float:
             return float(mlp(critic, obs)[0])
 
-        return act, value
+        def mean(obs: np.ndarray) -> np.ndarray:
+            return mlp(actor, obs)
+
+        return act, value, mean
 
 
 def update(agent: Agent, optimizer: torch.optim.Optimizer, rollout: dict[str, torch.Tensor], config: PPOConfig,
@@ -247,6 +251,21 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
             x = torch.as_tensor(normalize_obs(raw_obs, obs_rms), device=device)[None]
             return np.clip(agent.actor_mean(x)[0].cpu().numpy(), low, high)
 
+    def policy_step(obs: np.ndarray) -> tuple[np.ndarray, float, float]:  # (action, log pi, V) in torch
+        with torch.no_grad():
+            action, logprob, _, value = agent.get_action_and_value(torch.as_tensor(obs, device=device)[None])
+        return action[0].cpu().numpy(), float(logprob[0]), float(value[0, 0])
+
+    def value_of(obs: np.ndarray) -> float:
+        with torch.no_grad():
+            return float(agent.get_value(torch.as_tensor(obs, device=device)[None])[0, 0])
+
+    if device.type == "cpu":  # the same numbers without torch's per-call overhead
+        policy_step, value_of, mean_action = agent.numpy_forward()
+
+        def act(raw_obs: np.ndarray) -> np.ndarray:
+            return np.clip(mean_action(normalize_obs(raw_obs, obs_rms)), low, high)
+
     def observe(raw_obs: np.ndarray) -> np.ndarray:
         obs_rms.update(raw_obs)
         return normalize_obs(raw_obs, obs_rms)
@@ -273,18 +292,6 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
     progress = common.Progress(num_iterations * batch_size, start, f"ppo {config.method} {config.env_id}", config.progress)
     evaluations = common.Evaluations(files, config, act, env, progress, model)
     clock = common.now() - wall_before
-
-    def policy_step(obs: np.ndarray) -> tuple[np.ndarray, float, float]:  # (action, log pi, V) in torch
-        with torch.no_grad():
-            action, logprob, _, value = agent.get_action_and_value(torch.as_tensor(obs, device=device)[None])
-        return action[0].cpu().numpy(), float(logprob[0]), float(value[0, 0])
-
-    def value_of(obs: np.ndarray) -> float:
-        with torch.no_grad():
-            return float(agent.get_value(torch.as_tensor(obs, device=device)[None])[0, 0])
-
-    if device.type == "cpu":  # the same numbers without torch's per-call overhead
-        policy_step, value_of = agent.numpy_forward()
 
     rollout = {name: np.zeros((config.num_steps, *shape), np.float32) for name, shape in
                (("obs", (obs_dim,)), ("actions", (act_dim,)), ("logprobs", ()), ("rewards", ()),

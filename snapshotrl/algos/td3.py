@@ -111,7 +111,6 @@ class Actor(nn.Module):
         return forward
 
 
-
 def update_critics(critics: CriticEnsemble, critics_target: CriticEnsemble, actor_target: Actor,
                    optimizer: torch.optim.Optimizer, batch: dict[str, torch.Tensor], config: TD3Config) -> torch.Tensor:  # fmt: skip
     """One TD3 critic step on ``batch``: clipped double-Q target with target policy smoothing."""

@@ -326,6 +326,9 @@ def export_checkpoint(run_dir: str | os.PathLike, out: str | os.PathLike, best: 
         from .algos.ensemble import member_state_dict
 
         modules = state["modules"]
+        if "critics" not in modules:
+            raise TeacherError(f"{run_dir}: this checkpoint is from an older snapshotrl (separate qf1/qf2); "
+                               "export its best_model.pt with --best, or resume it with the version that wrote it")
         actor = modules["actor"]
         scale, bias = actor["action_scale"], actor["action_bias"]
         model = {"algorithm": "td3", "env_id": config["env_id"], "env_kwargs": json.dumps(config["env_kwargs"]),

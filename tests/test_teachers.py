@@ -143,6 +143,14 @@ def test_export_a_running_checkpoint(tmp_path):
     card = json.loads((tmp_path / "t.json").read_text())
     assert card["steps"] == 400 and card["eval_episodes"] == 2 and card["env_id"] == "Hopper-v4"
 
+    # A checkpoint of the layout before the critics were one ensemble: a clear error, no traceback.
+    state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    critics = state["modules"].pop("critics")
+    state["modules"]["qf1"] = critics
+    torch.save(state, tmp_path / "run" / "checkpoint.pt")
+    with pytest.raises(TeacherError, match="older snapshotrl"):
+        export_checkpoint(tmp_path / "run", tmp_path / "old.pt")
+
 
 def test_export_the_best_evaluation(tmp_path):
     import csv

@@ -93,6 +93,16 @@ def fast_step(obs_dim: int, act_dim: int, batch: dict, compiled: bool = False) -
     return step
 
 
+def cpu_time(call: Callable[[], object], n: int) -> float:
+    """CPU seconds per call, after a warm-up."""
+    for _ in range(n // 10):
+        call()
+    start = time.process_time()
+    for _ in range(n):
+        call()
+    return (time.process_time() - start) / n
+
+
 def measure(step: Callable[[int], None], steps: int) -> tuple[float, dict[str, float]]:
     for i in range(20):
         step(i)
@@ -141,6 +151,22 @@ def main() -> None:
             ("fast, bf16 products", lambda: fast_step(args.obs, args.act, batch), "medium")]  # fmt: skip
     if args.compile:
         ways.append(("fast, torch.compile", lambda: fast_step(args.obs, args.act, batch, compiled=True), "highest"))
+    # The numbers the analysis in docs/performance.md rests on: one 256x256x256 product, and
+    # choosing one action through torch against through numpy.
+    a, b = torch.randn(256, 256), torch.randn(256, 256)
+    for precision in ("highest", "medium"):
+        torch.set_float32_matmul_precision(precision)
+        seconds = cpu_time(lambda: a @ b, 2000)
+        print(f"256x256x256 product, precision {precision}: {seconds * 1e6:.0f} µs = {2 * 256**3 / seconds / 1e9:.0f} GFLOP/s")
+    torch.set_float32_matmul_precision("highest")
+    actor = td3.Actor(args.obs, args.act, -np.ones(args.act, np.float32), np.ones(args.act, np.float32))
+    numpy_act, obs = actor.numpy_forward(), np.random.default_rng(0).normal(size=args.obs)
+
+    def torch_act():
+        with torch.no_grad():
+            actor(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
+
+    print(f"one action: torch {cpu_time(torch_act, 5000) * 1e6:.0f} µs, numpy {cpu_time(lambda: numpy_act(obs), 5000) * 1e6:.0f} µs")
     baseline = None
     for name, make, precision in ways:
         torch.set_float32_matmul_precision(precision)

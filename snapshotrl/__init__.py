@@ -20,13 +20,23 @@ from .snapshot import (
     restore,
 )
 from .dataset import ReplayReport, SnapshotDataset, collect, verify  # noqa: E402 (needs __version__)
-from .wrappers import METHODS, EpisodeStart, SnapshotReset, make_vector_env, method_settings  # noqa: E402
+from .wrappers import (  # noqa: E402
+    ABLATION,
+    METHODS,
+    EpisodeStart,
+    JumpStart,
+    SnapshotReset,
+    make_vector_env,
+    method_settings,
+)
 
 __all__ = [
+    "ABLATION",
     "METHODS",
     "DatasetFileError",
     "EnvFingerprint",
     "EpisodeStart",
+    "JumpStart",
     "ReplayReport",
     "Snapshot",
     "SnapshotDataset",

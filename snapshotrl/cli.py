@@ -62,12 +62,15 @@ def _parser() -> argparse.ArgumentParser:
     train = commands.add_parser("train", help="train a student (or a baseline) and write its curves")
     _add_run_arguments(train)
     train.add_argument("--method", default="s3rl", help="baseline, baseline+stt, srl, srl+sc, srl+stt, "
-                       "s3rl (default: %(default)s)")  # fmt: skip
+                       "s3rl, jsrl (default: %(default)s)")  # fmt: skip
     train.add_argument("--teacher", default="builtin", help=teacher_source + " (default: %(default)s)")
     train.add_argument("--snapshots", help="use this dataset instead of collecting one from --teacher")
     train.add_argument("--clusters", type=_positive, default=6, help="K of Status Classification (default: 6)")
     train.add_argument("--truncate", type=_positive, default=100, help="T of trajectory truncation (default: 100)")
     train.add_argument("--phase-steps", type=int, default=100_000, help="snapshot phase length (default: 100000)")
+    train.add_argument("--jsrl-horizon", type=int, default=0,
+                       help="jsrl: teacher's roll-in at the start (default: 0, half the env's time limit)")
+    train.add_argument("--jsrl-stages", type=_positive, default=10, help="jsrl: curriculum stages (default: 10)")
     train.add_argument("--out", default="runs", help="runs go to OUT/<env>__<algo>__<method>__seed<seed>")
 
     teacher = commands.add_parser("teacher", help="train and save teachers")
@@ -142,8 +145,11 @@ def _train(args: argparse.Namespace) -> None:
 
     if args.phase_steps < 0:
         raise ValueError(f"--phase-steps must be >= 0, got {args.phase_steps}")
+    if args.jsrl_horizon < 0:
+        raise ValueError(f"--jsrl-horizon must be >= 0, got {args.jsrl_horizon}")
     settings = {**_run_settings(args), "method": args.method, "clusters": args.clusters,
-                "truncate": args.truncate, "phase_steps": args.phase_steps}  # fmt: skip
+                "truncate": args.truncate, "phase_steps": args.phase_steps,
+                "jsrl_horizon": args.jsrl_horizon, "jsrl_stages": args.jsrl_stages}  # fmt: skip
     run_dir = run(args.algo, settings, teacher=args.teacher, snapshots=args.snapshots, out=args.out,
                   resume=args.resume)  # fmt: skip
     print(f"{run_dir}: done; evaluations in {run_dir / 'evaluations.csv'}")

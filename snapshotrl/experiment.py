@@ -54,7 +54,7 @@ def prepare_snapshots(config: Any, teacher: str | None, snapshots: str | None, r
                       episodes: int = 10, every: int = 10) -> SnapshotDataset | None:  # fmt: skip
     """The run's dataset: given (``snapshots``), kept from an earlier start, or collected now."""
     settings = method_settings(config.method, config.clusters, config.truncate)
-    if settings is None or not settings["snapshots"]:
+    if settings is None or not settings.get("snapshots"):
         return None
     kept = run_dir / "snapshots.npz"  # every run keeps the dataset it trains with
     if kept.exists():  # a resumed run goes on with the dataset it started with
@@ -81,14 +81,26 @@ def prepare_snapshots(config: Any, teacher: str | None, snapshots: str | None, r
 
 def run(algo: str, settings: dict[str, Any], *, teacher: str | None = None, snapshots: str | None = None,
         out: str = "runs", resume: bool = False) -> Path:  # fmt: skip
-    """Train one run; its files go to ``out/<env>__<algo>__<method>__seed<seed>/``."""
+    """Train one run; its files go to ``out/<env>__<algo>__<method>__seed<seed>/``.
+
+    The snapshot methods train from ``snapshots`` (a dataset file) or from a dataset collected
+    from ``teacher`` (kept in the run's directory); ``jsrl`` needs ``teacher`` itself, whose
+    policy plays the roll-ins.
+    """
     config_type, train = algorithm(algo)
     config = make_config(config_type, algo, settings)
-    method_settings(config.method)  # an unknown method fails here
+    method = method_settings(config.method)  # an unknown method fails here
     run_dir = Path(out) / run_name(config.env_id, algo, config.method, config.seed)
     config = dataclasses.replace(config, out=str(run_dir))
     dataset = prepare_snapshots(config, teacher, snapshots, run_dir)
     if dataset is not None:
         dataset.check_compatible(gym.make(config.env_id, **config.env_kwargs))
-    train(config, dataset, resume=resume)
+    policy = None
+    if method is not None and method.get("jump_start"):
+        if teacher is None:
+            raise ValueError(f"method {config.method!r} needs --teacher (its policy plays the roll-ins)")
+        loaded = load_teacher(teacher, env_id=config.env_id)
+        loaded.check_env(gym.make(config.env_id, **config.env_kwargs))
+        policy = loaded.policy
+    train(config, dataset, resume=resume, teacher=policy)
     return run_dir

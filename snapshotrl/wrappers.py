@@ -17,19 +17,26 @@ from .dataset import SnapshotDataset
 from .sampling import ClusterSampler, UniformSampler, kmeans_1d
 from .snapshot import _adapter, restore
 
-__all__ = ["METHODS", "EpisodeStart", "SnapshotReset", "make_vector_env", "method_settings"]
+__all__ = ["ABLATION", "METHODS", "EpisodeStart", "JumpStart", "SnapshotReset", "make_vector_env",
+           "method_settings"]  # fmt: skip
 
-# The methods of the paper's ablation, by the names used everywhere (CLI, files, plots).
-METHODS = ("baseline", "baseline+stt", "srl", "srl+sc", "srl+stt", "s3rl")
+# The methods of the paper's ablation, by the names used everywhere (CLI, files, plots) ...
+ABLATION = ("baseline", "baseline+stt", "srl", "srl+sc", "srl+stt", "s3rl")
+# ... and Jump-Start RL, the closest related idea, to compare against.
+METHODS = (*ABLATION, "jsrl")
 
 
 def method_settings(method: str, clusters: int = 6, truncate: int = 100) -> dict[str, Any] | None:
-    """The :class:`SnapshotReset` arguments of a method (``None``: no wrapper at all).
+    """How a method builds its training env: the :class:`SnapshotReset` arguments, or
+    ``{"jump_start": True}`` for ``jsrl`` (a :class:`JumpStart` wrapper), or ``None`` for no
+    wrapper at all.
 
     >>> method_settings("s3rl")
     {'snapshots': True, 'clusters': 6, 'truncate': 100}
     >>> method_settings("baseline+stt", truncate=50)
     {'snapshots': False, 'clusters': None, 'truncate': 50}
+    >>> method_settings("jsrl")
+    {'jump_start': True}
     """
     table = {
         "baseline": None,
@@ -38,6 +45,7 @@ def method_settings(method: str, clusters: int = 6, truncate: int = 100) -> dict
         "srl+sc": {"snapshots": True, "clusters": clusters, "truncate": None},
         "srl+stt": {"snapshots": True, "clusters": None, "truncate": truncate},
         "s3rl": {"snapshots": True, "clusters": clusters, "truncate": truncate},
+        "jsrl": {"jump_start": True},
     }
     if method not in table:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -263,6 +271,140 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 "l": self._episode_steps,
                 "index": index,
                 "teacher_return": float(self.dataset.return_so_far[index]) if index >= 0 else 0.0,
+                **({"inner": inner} if inner is not None else {}),
+            }
+        return obs, reward, terminated, truncated, info
+
+
+class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Jump-Start RL (Uchendu et al., 2023): the teacher acts for the first ``h`` steps of each
+    episode, the student from there on, and ``h`` shrinks on a curriculum.
+
+    The snapshot methods start the student *in* states the teacher visited; JSRL gets there by
+    letting the teacher play. This wrapper does the teacher's part inside ``reset()``, so the
+    learning algorithm is not touched and only sees the student's steps:
+
+    * **Curriculum.** The phase (the first ``phase_steps`` student steps) is cut into
+      ``stages`` equal parts; in part ``i`` (0-based) the teacher plays
+      ``round(horizon * (1 - i / stages))`` steps, so the roll-in goes from ``horizon`` steps
+      down to ``horizon / stages``; after the phase, resets are plain. ``horizon`` defaults to
+      half the env's time limit. (The paper's JSRL moves to the next stage when the student's
+      return reaches a threshold; a schedule in steps needs no evaluation inside the env and
+      makes runs comparable to ``s3rl``'s fixed phase.)
+    * **Counting.** The teacher's steps are not the student's: :attr:`total_steps` and the
+      phase count student steps only, as a trainer does. The roll-in runs through the env's time
+      limit, so after ``h`` teacher steps a 1000-step episode leaves the student ``1000 - h``.
+      ``reset()``'s ``info["jump_start"]`` says how many steps the teacher played
+      (``steps``) and what it earned (``teacher_return``).
+    * **Separate statistics.** As with :class:`SnapshotReset`, an episode with a roll-in is not
+      a real episode: when it ends, ``info["phase_episode"]`` holds the student's return
+      and length (``r``, ``l``), ``teacher_return`` and ``teacher_steps``, and an inner
+      ``RecordEpisodeStatistics``' ``info["episode"]`` (teacher and student together) is moved
+      to ``info["phase_episode"]["inner"]``. The episode running when the phase ends is
+      truncated there.
+    * If the teacher's episode ends during the roll-in, the env is reset again and the
+      student starts that episode from the plain reset.
+
+    >>> import gymnasium as gym, numpy as np, snapshotrl
+    >>> env = snapshotrl.JumpStart(gym.make("Pendulum-v1"), lambda obs: np.zeros(1),
+    ...                            horizon=50, stages=5, phase_steps=400)
+    >>> obs, info = env.reset(seed=0)
+    >>> info["jump_start"]["steps"], env.env.unwrapped.__class__.__name__
+    (50, 'PendulumEnv')
+    >>> env.rollin_steps(80), env.rollin_steps(399), env.rollin_steps(400)
+    (40, 10, 0)
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        teacher: Callable[[Any], Any],
+        *,
+        horizon: int | None = None,
+        stages: int = 10,
+        phase_steps: int = 100_000,
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(
+            self, teacher=teacher, horizon=horizon, stages=stages, phase_steps=phase_steps, _disable_deepcopy=True
+        )  # fmt: skip
+        gym.Wrapper.__init__(self, env)
+        if not callable(teacher):
+            raise TypeError(f"teacher must be a policy, a function obs -> action; got {type(teacher).__name__}")
+        if horizon is None:
+            limit = env.spec.max_episode_steps if env.spec is not None else None
+            if not limit:
+                raise ValueError("the env has no time limit to take a default horizon from: pass horizon=...")
+            horizon = max(limit // 2, 1)
+        _check_count("horizon", horizon, 1)
+        _check_count("stages", stages, 1)
+        _check_count("phase_steps", phase_steps, 0)
+        self.teacher = teacher
+        self.horizon = int(horizon)
+        self.stages = int(stages)
+        self.phase_steps = int(phase_steps)
+        self.total_steps = 0  # student steps taken through this wrapper
+        self._episode_steps = 0
+        self._episode_return = 0.0
+        self._teacher_steps = 0  # the roll-in of the current episode
+        self._teacher_return = 0.0
+
+    @property
+    def in_phase(self) -> bool:
+        return self.total_steps < self.phase_steps
+
+    def rollin_steps(self, total_steps: int | None = None) -> int:
+        """How many steps the teacher plays in an episode that starts after ``total_steps``
+        student steps (default: now)."""
+        step = self.total_steps if total_steps is None else total_steps
+        if step >= self.phase_steps:
+            return 0
+        stage = step * self.stages // self.phase_steps
+        return round(self.horizon * (1 - stage / self.stages))
+
+    def state_dict(self) -> dict[str, Any]:
+        """The wrapper's counters and current episode, for checkpoints (the env inside is
+        snapshotted separately)."""
+        return {"total_steps": self.total_steps, "episode_steps": self._episode_steps,
+                "episode_return": self._episode_return, "teacher_steps": self._teacher_steps,
+                "teacher_return": self._teacher_return}  # fmt: skip
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.total_steps = int(state["total_steps"])
+        self._episode_steps = int(state["episode_steps"])
+        self._episode_return = float(state["episode_return"])
+        self._teacher_steps = int(state["teacher_steps"])
+        self._teacher_return = float(state["teacher_return"])
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        self._episode_steps, self._episode_return = 0, 0.0
+        self._teacher_steps, self._teacher_return = 0, 0.0
+        obs, info = self.env.reset(seed=seed, options=options)
+        for _ in range(self.rollin_steps()):
+            obs, reward, terminated, truncated, info = self.env.step(self.teacher(obs))
+            self._teacher_steps += 1
+            self._teacher_return += float(reward)
+            if terminated or truncated:  # the teacher failed: the student gets a plain start
+                self._teacher_steps, self._teacher_return = 0, 0.0
+                obs, info = self.env.reset()
+                break
+        info["jump_start"] = {"steps": self._teacher_steps, "teacher_return": self._teacher_return}
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.total_steps += 1
+        self._episode_steps += 1
+        self._episode_return += float(reward)
+        jumped = self._teacher_steps > 0
+        if jumped and not terminated and self.total_steps == self.phase_steps:
+            truncated = True  # no episode with a roll-in runs past the phase
+        if (terminated or truncated) and jumped:
+            inner = info.pop("episode", None)
+            info["phase_episode"] = {
+                "r": self._episode_return,
+                "l": self._episode_steps,
+                "teacher_steps": self._teacher_steps,
+                "teacher_return": self._teacher_return,
                 **({"inner": inner} if inner is not None else {}),
             }
         return obs, reward, terminated, truncated, info

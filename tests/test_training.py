@@ -38,8 +38,9 @@ def rows(path):
 
 @pytest.mark.parametrize("method", snapshotrl.METHODS)
 def test_every_method_runs_and_writes_its_files(tmp_path, teacher_data, method):
+    sources = {"teacher": "builtin"} if method == "jsrl" else {"snapshots": str(teacher_data)}
     run_dir = run("td3", {"env_id": "Hopper-v4", "method": method, "truncate": 20, **TINY},
-                  snapshots=str(teacher_data), out=str(tmp_path))  # fmt: skip
+                  out=str(tmp_path), **sources)  # fmt: skip
     assert run_dir.name == f"Hopper-v4__td3__{method}__seed1"
     for name in ("config.json", "versions.json", "evaluations.csv", "checkpoint.pt", "model.pt"):
         assert (run_dir / name).exists(), name
@@ -64,12 +65,17 @@ def tiny(algo, **settings):
     return CONFIGS[algo](**base)
 
 
-@pytest.mark.parametrize("algo", [td3, sac, ppo], ids=["td3", "sac", "ppo"])
-def test_a_resumed_run_is_the_run_that_was_never_stopped(tmp_path, teacher_data, monkeypatch, algo):
+@pytest.mark.parametrize("algo, method", [(td3, "s3rl"), (sac, "s3rl"), (ppo, "s3rl"), (td3, "jsrl")],
+                         ids=["td3", "sac", "ppo", "td3-jsrl"])  # fmt: skip
+def test_a_resumed_run_is_the_run_that_was_never_stopped(tmp_path, teacher_data, monkeypatch, algo, method):
+    from snapshotrl.teachers import load_teacher
+
     ds = snapshotrl.SnapshotDataset.load(teacher_data)
-    settings = {"env_id": "Hopper-v4", "method": "s3rl", "truncate": 20}
+    settings = {"env_id": "Hopper-v4", "method": method, "truncate": 20, "jsrl_horizon": 40}
     config_type = lambda **kw: tiny(algo, **kw)  # noqa: E731
-    whole = algo.train(config_type(**settings, out=str(tmp_path / "whole")), ds)
+    policy = load_teacher("builtin", env_id="Hopper-v4").policy if method == "jsrl" else None
+    train = lambda config, ds, **kw: algo.train(config, ds, teacher=policy, **kw)  # noqa: E731
+    whole = train(config_type(**settings, out=str(tmp_path / "whole")), ds)
     assert [r["step"] for r in rows(whole.parent / "evaluations.csv")] == ["0", "300", "600", "900"]
 
     crash_seed = 1 + 10_000 + 900  # the evaluation at step 900: after the checkpoint at 600
@@ -83,12 +89,12 @@ def test_a_resumed_run_is_the_run_that_was_never_stopped(tmp_path, teacher_data,
     monkeypatch.setattr(common, "evaluate", crashing_evaluate)
     config = config_type(**settings, out=str(tmp_path / "resumed"))
     with pytest.raises(KeyboardInterrupt):
-        algo.train(config, ds)
+        train(config, ds)
     monkeypatch.setattr(common, "evaluate", real_evaluate)
     (tmp_path / "resumed" / "evaluations.csv").open("a").write("700,1,1,1,1,1,1\n")  # a row after the checkpoint
     with pytest.raises(FileExistsError, match="--resume"):
-        algo.train(config, ds)
-    algo.train(config, ds, resume=True)
+        train(config, ds)
+    train(config, ds, resume=True)
 
     a, b = rows(whole.parent / "evaluations.csv"), rows(tmp_path / "resumed" / "evaluations.csv")
     assert [r["step"] for r in b] == ["0", "300", "600", "900"]  # none lost, none twice

@@ -25,7 +25,7 @@ import torch
 import snapshotrl
 from snapshotrl.dataset import SnapshotDataset
 from snapshotrl.snapshot import Snapshot, capture, restore
-from snapshotrl.wrappers import SnapshotReset, method_settings
+from snapshotrl.wrappers import JumpStart, SnapshotReset, method_settings
 
 @dataclass
 class RunConfig:
@@ -43,13 +43,18 @@ class RunConfig:
     total_timesteps: int = 1_000_000
     """total environment steps"""
     method: str = "baseline"
-    """baseline, baseline+stt, srl, srl+sc, srl+stt or s3rl (the last five need snapshots)"""
+    """baseline, baseline+stt, srl, srl+sc, srl+stt, s3rl (the last four need snapshots) or jsrl
+    (needs a teacher)"""
     clusters: int = 6
     """K, the number of value clusters of Status Classification"""
     truncate: int = 100
     """T, the length of Student Trajectory Truncation"""
     phase_steps: int = 100_000
-    """steps of the snapshot phase (weaning after)"""
+    """steps of the snapshot phase (weaning after); for jsrl, of its curriculum"""
+    jsrl_horizon: int = 0
+    """jsrl: the teacher's roll-in at the start of the curriculum (0: half the env's time limit)"""
+    jsrl_stages: int = 10
+    """jsrl: stages of the curriculum, each with a shorter roll-in"""
     eval_every: int = 5_000
     """evaluate every this many steps (and at step 0)"""
     eval_episodes: int = 3
@@ -83,7 +88,26 @@ def versions() -> dict[str, str]:
         "mujoco": mujoco.__version__,
         "numpy": np.__version__,
         "machine": platform.machine(),
+        "snapshotrl_commit": _git_commit(),
     }
+
+
+def _git_commit() -> str:
+    """The commit of the package's source when it is a git checkout ("+dirty" with local changes),
+    else "": which code made a run, beyond the version number."""
+    import subprocess
+
+    source = Path(snapshotrl.__file__).resolve().parent.parent
+    if not (source / ".git").exists():  # an installed package, not a checkout
+        return ""
+    try:
+        commit = subprocess.run(["git", "-C", str(source), "rev-parse", "HEAD"], capture_output=True,
+                                text=True, timeout=10, check=True).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(["git", "-C", str(source), "status", "--porcelain", "--untracked-files=no",
+                                "--", "snapshotrl"], capture_output=True, text=True, timeout=10).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return commit + ("+dirty" if dirty else "")
 
 
 # --------------------------------------------------------------------------------------
@@ -95,12 +119,21 @@ def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> gym.Env:
     return gym.wrappers.RecordEpisodeStatistics(gym.make(env_id, **(env_kwargs or {})))
 
 
-def make_train_env(config: Any, dataset: SnapshotDataset | None) -> gym.Env:
-    """The training env of ``config.method``: the method only changes how this env is built."""
+def make_train_env(config: Any, dataset: SnapshotDataset | None,
+                   teacher: Callable[[np.ndarray], np.ndarray] | None = None) -> gym.Env:  # fmt: skip
+    """The training env of ``config.method``: the method only changes how this env is built.
+
+    ``dataset`` is the teacher's snapshots (the snapshot methods), ``teacher`` its policy (jsrl).
+    """
     env = make_env(config.env_id, config.env_kwargs)
     settings = method_settings(config.method, config.clusters, config.truncate)
     if settings is None:
         return env
+    if settings.get("jump_start"):
+        if teacher is None:
+            raise ValueError(f"method {config.method!r} needs a teacher policy")
+        return JumpStart(env, teacher, horizon=config.jsrl_horizon or None, stages=config.jsrl_stages,
+                         phase_steps=config.phase_steps)  # fmt: skip
     if settings["snapshots"] and dataset is None:
         raise ValueError(f"method {config.method!r} needs a snapshot dataset")
     return SnapshotReset(
@@ -247,8 +280,10 @@ class RunFiles:
         config_path = self.root / "config.json"
         if resume and config_path.exists():
             previous = json.loads(config_path.read_text())
+            defaults = config_dict(type(config)())
+            # A setting added to the package after the run started is no change if it has its default.
             changed = {k for k in record if k not in (*may_change, "progress", "threads", "device")
-                       and previous.get(k) != record[k]}  # fmt: skip
+                       and previous.get(k, defaults.get(k)) != record[k]}  # fmt: skip
             if changed:
                 raise ValueError(f"cannot resume {self.root} with other settings: {sorted(changed)} differ")
         _write_atomic(config_path, json.dumps(record, indent=2, default=str))
@@ -326,9 +361,13 @@ def save_atomic(obj: Any, path: Path) -> None:
 # Env state in checkpoints (plain tensors and strings, so torch.load(weights_only=True) reads it)
 
 
+_METHOD_WRAPPERS = (SnapshotReset, JumpStart)  # what make_train_env may put around the env
+
+
 def env_state(env: gym.Env, obs: np.ndarray) -> dict[str, Any]:
-    """The training env mid-episode: a snapshot of the env inside any SnapshotReset, its state."""
-    wrapper = env if isinstance(env, SnapshotReset) else None
+    """The training env mid-episode: a snapshot of the env inside the method's wrapper, and the
+    wrapper's own state."""
+    wrapper = env if isinstance(env, _METHOD_WRAPPERS) else None
     snap = capture(wrapper.env if wrapper else env, observation=obs)
     return {
         "snapshot": {
@@ -359,9 +398,9 @@ def load_env_state(env: gym.Env, state: dict[str, Any]) -> np.ndarray:
         float(s["episode_return"]),
         int(s["episode_length"]),
     )
-    inner = env.env if isinstance(env, SnapshotReset) else env
+    inner = env.env if isinstance(env, _METHOD_WRAPPERS) else env
     obs, _ = restore(inner, snap)
-    if isinstance(env, SnapshotReset):
+    if isinstance(env, _METHOD_WRAPPERS):
         env.load_state_dict(json.loads(state["wrapper"]))
     return obs
 

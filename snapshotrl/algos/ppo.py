@@ -221,7 +221,8 @@ def advantages_and_returns(rewards: np.ndarray, values: np.ndarray, dones: np.nd
     return advantages, advantages + values
 
 
-def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: bool = False) -> Path:
+def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: bool = False,
+          teacher: Callable[[np.ndarray], np.ndarray] | None = None) -> Path:
     """Train, writing the run's files to ``config.out``; returns the path of the final model."""
     common.set_up_torch(config)
     device = torch.device(config.device)
@@ -231,7 +232,7 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
     torch.manual_seed(config.seed)
     minibatch_generator = torch.Generator().manual_seed(config.seed)
 
-    env = common.make_train_env(config, dataset)
+    env = common.make_train_env(config, dataset, teacher)
     space = env.action_space
     assert isinstance(space, gym.spaces.Box), "PPO here needs a continuous (Box) action space"
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))

@@ -172,7 +172,8 @@ def update_alpha(actor: Actor, log_alpha: torch.Tensor, optimizer: torch.optim.O
     return log_alpha.exp().detach()
 
 
-def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: bool = False) -> Path:
+def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: bool = False,
+          teacher: Callable[[np.ndarray], np.ndarray] | None = None) -> Path:
     """Train, writing the run's files to ``config.out``; returns the path of the final model."""
     common.set_up_torch(config)
     device = torch.device(config.device)
@@ -181,7 +182,7 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
     torch.manual_seed(config.seed)
     sample_generator = torch.Generator().manual_seed(config.seed)
 
-    env = common.make_train_env(config, dataset)
+    env = common.make_train_env(config, dataset, teacher)
     space = env.action_space
     assert isinstance(space, gym.spaces.Box), "SAC needs a continuous (Box) action space"
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))

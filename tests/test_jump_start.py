@@ -1,0 +1,104 @@
+"""JumpStart (the jsrl method): the teacher's roll-in, its curriculum, statistics, checkpoints."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import snapshotrl
+from snapshotrl import JumpStart
+from snapshotrl.demo import LinearPolicy
+
+
+class CountingTeacher:
+    def __init__(self, env: gym.Env) -> None:
+        self.policy = LinearPolicy(env, seed=0)
+        self.calls = 0
+
+    def __call__(self, obs):
+        self.calls += 1
+        return self.policy(obs)
+
+
+def test_the_student_takes_over_exactly_where_the_teacher_stops():
+    env = gym.make("Hopper-v4")
+    teacher = CountingTeacher(env)
+    wrapped = JumpStart(gym.make("Hopper-v4"), teacher, horizon=15, stages=3, phase_steps=300)
+    obs, info = wrapped.reset(seed=7)
+    assert info["jump_start"]["steps"] == 15 == teacher.calls
+
+    # The same seed and the teacher's 15 actions by hand reach the same state, bit for bit.
+    expected, _ = env.reset(seed=7)
+    total = 0.0
+    for _ in range(15):
+        expected, reward, *_ = env.step(teacher.policy(expected))
+        total += float(reward)
+    np.testing.assert_array_equal(obs, expected)
+    assert info["jump_start"]["teacher_return"] == pytest.approx(total)
+    assert wrapped.total_steps == 0  # the teacher's steps are not the student's
+    assert wrapped.unwrapped.data.time > 0
+
+
+def test_the_roll_in_shrinks_stage_by_stage_and_ends_with_the_phase():
+    wrapped = JumpStart(gym.make("Pendulum-v1"), lambda obs: np.zeros(1), horizon=90, stages=3, phase_steps=300)
+    assert [wrapped.rollin_steps(s) for s in (0, 99, 100, 199, 200, 299, 300, 10_000)] == [90, 90, 60, 60, 30, 30, 0, 0]
+    assert JumpStart(gym.make("Pendulum-v1"), lambda o: np.zeros(1)).horizon == 100  # half of 200
+    # Pendulum's 200-step limit counts the roll-in: the student gets the rest of the episode.
+    obs, info = wrapped.reset(seed=0)
+    steps, truncated = 0, False
+    while not truncated:
+        *_, truncated, info = wrapped.step(np.zeros(1))
+        steps += 1
+    assert steps == 200 - 90 and info["phase_episode"]["l"] == 110 and info["phase_episode"]["teacher_steps"] == 90
+
+
+def test_phase_episodes_are_kept_apart_from_real_ones():
+    inner = gym.wrappers.RecordEpisodeStatistics(gym.make("Pendulum-v1"))
+    wrapped = JumpStart(inner, lambda obs: np.zeros(1), horizon=50, stages=1, phase_steps=160)
+    wrapped.reset(seed=0)
+    records = []
+    for _ in range(160 + 200):
+        _, _, terminated, truncated, info = wrapped.step(np.zeros(1))
+        if terminated or truncated:
+            records.append(info)
+            wrapped.reset()
+    first, second = records[0], records[1]
+    # Episode 1: 50 teacher steps + 150 student steps; episode 2 is cut where the phase ends (at 160).
+    assert "episode" not in first and first["phase_episode"]["l"] == 150
+    assert first["phase_episode"]["inner"]["l"] == 200
+    assert first["phase_episode"]["inner"]["r"] == pytest.approx(
+        first["phase_episode"]["r"] + first["phase_episode"]["teacher_return"], rel=1e-6)
+    assert second["phase_episode"]["l"] == 10
+    assert "phase_episode" not in records[2] and records[2]["episode"]["l"] == 200  # after the phase: plain
+
+
+def test_a_teacher_that_falls_during_the_roll_in_leaves_a_plain_start():
+    falling = JumpStart(gym.make("Hopper-v4"), lambda obs: np.ones(3), horizon=400, phase_steps=1000)
+    obs, info = falling.reset(seed=0)
+    assert info["jump_start"]["steps"] == 0
+    assert falling.unwrapped.data.time == 0.0  # a fresh reset, not the fallen state
+
+
+def test_state_dict_resumes_the_curriculum_and_the_episode():
+    make = lambda: JumpStart(gym.make("Pendulum-v1"), lambda obs: np.zeros(1), horizon=40, phase_steps=500)  # noqa: E731
+    a = make()
+    a.reset(seed=0)
+    for _ in range(30):
+        a.step(np.zeros(1))
+    b = make()
+    b.load_state_dict(a.state_dict())
+    assert b.state_dict() == a.state_dict() and b.rollin_steps() == a.rollin_steps()
+
+
+@pytest.mark.parametrize("bad", [{"horizon": 0}, {"stages": 0}, {"phase_steps": -1}])
+def test_bad_settings_fail_clearly(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        JumpStart(gym.make("Pendulum-v1"), lambda obs: np.zeros(1), **bad)
+    with pytest.raises(TypeError, match="policy"):
+        JumpStart(gym.make("Pendulum-v1"), "builtin")
+
+
+def test_jsrl_is_a_method_everywhere():
+    assert "jsrl" in snapshotrl.METHODS and "jsrl" not in snapshotrl.ABLATION
+    assert snapshotrl.method_settings("jsrl") == {"jump_start": True}

@@ -73,6 +73,32 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--jsrl-stages", type=_positive, default=10, help="jsrl: curriculum stages (default: 10)")
     train.add_argument("--out", default="runs", help="runs go to OUT/<env>__<algo>__<method>__seed<seed>")
 
+    sweep = commands.add_parser(
+        "sweep", help="run a grid of train runs on Ray (resumable)",
+        description="Run every cell of a grid over env x algo x method x seed (x any setting) as one "
+        "`snapshotrl train` run each, on Ray: local with all cores by default, or a cluster with "
+        "--address. Finished runs are skipped, killed ones resume, a failing one is reported. "
+        "Command-line values override the sweep file; several values make an axis.",
+        epilog="example: snapshotrl sweep sweeps/reproduction.toml\n"
+        "         snapshotrl sweep --env Hopper-v4 --method baseline s3rl --seed 1 2 3 --total-timesteps 300000",
+        formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    sweep.add_argument("spec", nargs="?", help="a sweep file (TOML); see snapshotrl/sweep.py or sweeps/")
+    sweep.add_argument("--out", help="runs go to OUT/<run name> (default: the file's out, or runs)")
+    sweep.add_argument("--env", nargs="+", help="env ids")
+    sweep.add_argument("--algo", nargs="+", choices=["td3", "sac", "ppo"])
+    sweep.add_argument("--method", nargs="+", help="methods (baseline, s3rl, jsrl, ...)")
+    sweep.add_argument("--seed", nargs="+", type=int)
+    sweep.add_argument("--total-timesteps", type=_positive)
+    sweep.add_argument("--clusters", nargs="+", type=_positive, help="K values")
+    sweep.add_argument("--truncate", nargs="+", type=_positive, help="T values")
+    sweep.add_argument("--phase-steps", nargs="+", type=int, help="snapshot phase lengths")
+    sweep.add_argument("--teacher", nargs="+", help="teacher specs (default: builtin)")
+    sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="any other run setting; VALUE is JSON, a list makes an axis (e.g. learning_rate=[1e-3,3e-4])")
+    sweep.add_argument("--address", help="an existing Ray cluster (auto, ray://host:10001); default: a local Ray")
+    sweep.add_argument("--cpus", type=_positive, help="cores of the local Ray (default: all); one run per core")
+    sweep.add_argument("--dry-run", action="store_true", help="list the runs and their state, run nothing")
+
     teacher = commands.add_parser("teacher", help="train and save teachers")
     teacher_commands = teacher.add_subparsers(dest="teacher_command", metavar="COMMAND", required=True)
     teacher_train = teacher_commands.add_parser("train", help="train a teacher and write its card")
@@ -153,6 +179,36 @@ def _train(args: argparse.Namespace) -> None:
     run_dir = run(args.algo, settings, teacher=args.teacher, snapshots=args.snapshots, out=args.out,
                   resume=args.resume)  # fmt: skip
     print(f"{run_dir}: done; evaluations in {run_dir / 'evaluations.csv'}")
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    import json
+
+    from .sweep import grid, load_sweep, run_sweep, status
+
+    spec = load_sweep(args.spec) if args.spec else {}
+    overrides = {"env": args.env, "algo": args.algo, "method": args.method, "seed": args.seed,
+                 "total_timesteps": args.total_timesteps, "clusters": args.clusters, "truncate": args.truncate,
+                 "phase_steps": args.phase_steps, "teacher": args.teacher, "out": args.out}  # fmt: skip
+    spec.update({k: v for k, v in overrides.items() if v is not None})
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set takes KEY=VALUE, got {item!r}")
+        try:
+            spec[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            spec[key.strip()] = value  # a plain string
+    if "env" not in spec and "env_id" not in spec:
+        raise ValueError("give a sweep file or --env (see snapshotrl sweep --help)")
+    out = spec.get("out", "runs")
+    cells = grid(spec)
+    if args.dry_run:
+        for cell in cells:
+            print(f"{status(cell, out):8} {cell.name}")
+        print(f"{len(cells)} runs in {out}")
+        return 0
+    return 0 if run_sweep(cells, out, address=args.address, cpus=args.cpus).ok else 1
 
 
 def _teacher_train(args: argparse.Namespace) -> None:
@@ -257,6 +313,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             _collect(args)
         elif args.command == "train":
             _train(args)
+        elif args.command == "sweep":
+            return _sweep(args)
         elif args.command == "teacher" and args.teacher_command == "train":
             _teacher_train(args)
         elif args.command == "teacher":

@@ -79,9 +79,29 @@ def prepare_snapshots(config: Any, teacher: str | None, snapshots: str | None, r
     return dataset
 
 
+def write_sources(run_dir: Path, env_id: str, teacher: str | None, snapshots: str | None, dataset: SnapshotDataset | None) -> None:
+    """``sources.json``: which teacher (and its card's score) or dataset a run learned from, for reports."""
+    import json
+
+    record: dict[str, Any] = {"teacher": teacher, "snapshots": snapshots}
+    if dataset is not None:
+        collection = dataset.metadata.get("collection", {})
+        record["teacher"] = collection.get("teacher", teacher)
+        record["teacher_episode_return"] = float(dataset.episode_returns.mean())
+    if teacher is not None:
+        try:
+            card = load_teacher(teacher, env_id=env_id).card or {}
+        except Exception:  # a teacher given only through --snapshots, or one that moved
+            card = {}
+        if "eval_return_mean" in card:
+            record["teacher_card_return"] = float(card["eval_return_mean"])
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "sources.json").write_text(json.dumps(record, indent=2))
+
+
 def run(algo: str, settings: dict[str, Any], *, teacher: str | None = None, snapshots: str | None = None,
-        out: str = "runs", resume: bool = False) -> Path:  # fmt: skip
-    """Train one run; its files go to ``out/<env>__<algo>__<method>__seed<seed>/``.
+        out: str = "runs", resume: bool = False, tag: str = "") -> Path:  # fmt: skip
+    """Train one run; its files go to ``out/<env>__<algo>__<method>__seed<seed>[__<tag>]/``.
 
     The snapshot methods train from ``snapshots`` (a dataset file) or from a dataset collected
     from ``teacher`` (kept in the run's directory); ``jsrl`` needs ``teacher`` itself, whose
@@ -90,7 +110,7 @@ def run(algo: str, settings: dict[str, Any], *, teacher: str | None = None, snap
     config_type, train = algorithm(algo)
     config = make_config(config_type, algo, settings)
     method = method_settings(config.method)  # an unknown method fails here
-    run_dir = Path(out) / run_name(config.env_id, algo, config.method, config.seed)
+    run_dir = Path(out) / (run_name(config.env_id, algo, config.method, config.seed) + (f"__{tag}" if tag else ""))
     config = dataclasses.replace(config, out=str(run_dir))
     dataset = prepare_snapshots(config, teacher, snapshots, run_dir)
     if dataset is not None:
@@ -102,5 +122,7 @@ def run(algo: str, settings: dict[str, Any], *, teacher: str | None = None, snap
         loaded = load_teacher(teacher, env_id=config.env_id)
         loaded.check_env(gym.make(config.env_id, **config.env_kwargs))
         policy = loaded.policy
+    if method is not None and (dataset is not None or policy is not None):
+        write_sources(run_dir, config.env_id, teacher, snapshots, dataset)
     train(config, dataset, resume=resume, teacher=policy)
     return run_dir

@@ -1,0 +1,116 @@
+"""Sweeps: the grid, and a tiny sweep on Ray that finishes, resumes and survives a failing run."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from snapshotrl.cli import main
+from snapshotrl.sweep import Cell, grid, load_sweep, run_cell, run_sweep, status
+
+TINY = {"total_timesteps": 600, "learning_starts": 200, "eval_every": 300, "checkpoint_every": 300,
+        "batch_size": 32, "phase_steps": 300, "truncate": 20, "eval_episodes": 1}  # fmt: skip
+
+
+def test_the_grid_has_each_run_once_and_names_its_variants():
+    cells = grid({"env": ["Hopper-v4", "Walker2d-v4"], "method": ["baseline", "s3rl", "jsrl"], "seed": [1, 2],
+                  "clusters": [4, 6], "jsrl_horizon": [0, 200], "teacher": ["builtin", "other/teacher-b.pt"]})  # fmt: skip
+    names = [c.name for c in cells]
+    assert len(names) == len(set(names))
+    per_env_seed = {"baseline": 1, "s3rl": 2 * 2, "jsrl": 2 * 2}  # K x teacher; h x teacher
+    assert len(cells) == 2 * 2 * sum(per_env_seed.values())
+    assert "Hopper-v4__td3__s3rl__seed2__K4__teacher-teacher-b" in names
+    assert "Walker2d-v4__td3__jsrl__seed1__h200" in names
+    baseline = next(c for c in cells if c.settings["method"] == "baseline")
+    assert baseline.teacher is None and baseline.settings["clusters"] == 6 and baseline.tag == ""
+    assert all(c.settings["threads"] == 1 for c in cells)  # one torch thread per Ray core
+
+
+@pytest.mark.parametrize("spec, message", [
+    ({"method": "s3rl"}, "env"),
+    ({"env": "Hopper-v4", "method": "s4rl"}, "unknown method"),
+    ({"env": "Hopper-v4", "algo": "dqn"}, "unknown algo"),
+    ({"env": "Hopper-v4", "learning_rat": 1e-3}, "learning_rat"),
+    ({"env": "Hopper-v4", "seed": []}, "empty"),
+])  # fmt: skip
+def test_bad_sweeps_fail_before_anything_runs(spec, message):
+    with pytest.raises(ValueError, match=message):
+        grid(spec)
+
+
+def test_sweep_files_are_toml(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text('env = "Hopper-v4"\nmethod = ["baseline", "s3rl"]\nseed = [1, 2, 3]\n')
+    assert len(grid(load_sweep(path))) == 6
+    path.write_text("env = [Hopper")
+    with pytest.raises(ValueError, match="not valid TOML"):
+        load_sweep(path)
+    with pytest.raises(FileNotFoundError):
+        load_sweep(tmp_path / "missing.toml")
+
+
+def rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("ray")
+    from snapshotrl.algos import common
+
+    out = tmp_path / "runs"
+    spec = {"env": "Hopper-v4", "method": ["baseline", "s3rl"], "teacher": ["builtin", str(tmp_path / "no.pt")],
+            **TINY}  # fmt: skip
+    cells = grid(spec)
+    assert [c.name for c in cells] == ["Hopper-v4__td3__baseline__seed1", "Hopper-v4__td3__s3rl__seed1__phase300__T20",
+                                       "Hopper-v4__td3__s3rl__seed1__phase300__T20__teacher-no"]  # fmt: skip
+    baseline = cells[0]
+
+    # A run killed after its checkpoint at step 300 (here, in this process) ...
+    real_evaluate = common.evaluate
+
+    def killed_at_600(policy, env, episodes, seed):
+        if seed == 1 + 10_000 + 600:
+            raise KeyboardInterrupt("killed")
+        return real_evaluate(policy, env, episodes, seed)
+
+    monkeypatch.setattr(common, "evaluate", killed_at_600)
+    with pytest.raises(KeyboardInterrupt):
+        run_cell(baseline, str(out))
+    monkeypatch.setattr(common, "evaluate", real_evaluate)
+    assert status(baseline, out) == "started"
+    before = rows(out / baseline.name / "evaluations.csv")
+    assert [r["step"] for r in before] == ["0", "300"]
+
+    # ... is resumed by the sweep, the new run is started, and the failing one is reported.
+    result = run_sweep(cells, out, cpus=2, progress=False)
+    assert sorted(result.done) == sorted(c.name for c in cells[:2])
+    assert list(result.failed) == [cells[2].name] and "no teacher file" in result.failed[cells[2].name]
+    after = rows(out / baseline.name / "evaluations.csv")
+    assert [r["step"] for r in after] == ["0", "300", "600"]
+    assert after[:2] == before  # the rows before the checkpoint are the killed run's, untouched
+    assert all(status(c, out) == "done" for c in cells[:2])
+    log = [json.loads(line) for line in (out / "sweep_log.jsonl").read_text().splitlines()]
+    assert {entry["status"] for entry in log} == {"done", "failed"}
+
+    # Running it again: the finished runs are skipped; the command exits 1 for the failing one.
+    capsys.readouterr()
+    argv = ["sweep", "--env", "Hopper-v4", "--method", "baseline", "s3rl", "--teacher", "builtin",
+            str(tmp_path / "no.pt"), "--out", str(out), "--cpus", "1"] + sum(
+        (["--set", f"{k}={v}"] for k, v in TINY.items() if k != "truncate"), []) + ["--truncate", "20"]  # fmt: skip
+    assert main(argv + ["--dry-run"]) == 0
+    listing = capsys.readouterr().out
+    assert "done     Hopper-v4__td3__baseline__seed1\n" in listing
+    assert "new      Hopper-v4__td3__s3rl__seed1__phase300__T20__teacher-no" in listing
+    assert main(argv) == 1
+    printed = capsys.readouterr().out
+    assert "2 finished already" in printed and "FAILED Hopper-v4__td3__s3rl__seed1__phase300__T20__teacher-no" in printed
+
+
+def test_a_cell_is_exactly_a_train_run(tmp_path):
+    cell = Cell("td3", {"env_id": "Hopper-v4", "method": "baseline", "seed": 3, **TINY, "progress": False})
+    assert run_cell(cell, str(tmp_path))["status"] == "done"
+    config = json.loads((tmp_path / "Hopper-v4__td3__baseline__seed3" / "config.json").read_text())
+    assert config["seed"] == 3 and config["total_timesteps"] == 600 and config["method"] == "baseline"

@@ -99,6 +99,18 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--cpus", type=_positive, help="cores of the local Ray (default: all); one run per core")
     sweep.add_argument("--dry-run", action="store_true", help="list the runs and their state, run nothing")
 
+    report = commands.add_parser(
+        "report", help="normalised scores, Mean/IQM with bootstrap CIs, sample-efficiency ratios, figures",
+        description="Read every run under RUNS (config.json + evaluations.csv) and write OUT/report.md with its "
+        "tables and PNG figures (see snapshotrl/report.py for how each number is made).")
+    report.add_argument("runs", nargs="+", help="folders holding run directories, e.g. results/reproduction")
+    report.add_argument("--out", default="report", help="folder of report.md and the figures (default: %(default)s)")
+    report.add_argument("--baseline", default="baseline", help="the method the others are compared with")
+    report.add_argument("--reps", type=_positive, default=2000, help="bootstrap resamples (default: %(default)s)")
+    report.add_argument("--references", help="reference_scores.json to use (default: OUT/reference_scores.json, "
+                        "measured and written where missing)")
+    report.add_argument("--no-paper", action="store_true", help="leave the paper's digitised curves out")
+
     teacher = commands.add_parser("teacher", help="train and save teachers")
     teacher_commands = teacher.add_subparsers(dest="teacher_command", metavar="COMMAND", required=True)
     teacher_train = teacher_commands.add_parser("train", help="train a teacher and write its card")
@@ -211,6 +223,15 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0 if run_sweep(cells, out, address=args.address, cpus=args.cpus).ok else 1
 
 
+def _report(args: argparse.Namespace) -> None:
+    from .report import write_report
+
+    command = "snapshotrl report " + " ".join(args.runs) + f" --out {args.out}"
+    path = write_report(args.runs, args.out, baseline=args.baseline, reps=args.reps, paper=not args.no_paper,
+                        references_path=args.references, command=command)  # fmt: skip
+    print(f"{path}: written, with its figures in {path.parent}")
+
+
 def _teacher_train(args: argparse.Namespace) -> None:
     from pathlib import Path
 
@@ -315,6 +336,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             _train(args)
         elif args.command == "sweep":
             return _sweep(args)
+        elif args.command == "report":
+            _report(args)
         elif args.command == "teacher" and args.teacher_command == "train":
             _teacher_train(args)
         elif args.command == "teacher":

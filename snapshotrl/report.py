@@ -18,7 +18,9 @@ sweep`` write them) and writes ``report/report.md`` with its tables and PNG figu
   steps the method needs, at the baseline's final score and at half of it, on the curves
   averaged over seeds (and over envs for the aggregate) and smoothed over 5 evaluations; with a
   95% bootstrap interval over seeds. ``>1``: the method gets there sooner. A method that never
-  reaches the score gets ``<`` the ratio it would have at its last step.
+  reaches the score gets ``<`` the ratio it would have at its last step. (A method that ends at
+  the baseline's level, give or take noise, may or may not reach it exactly: read the ratio at
+  50% too, and the curves.)
 """
 
 from __future__ import annotations
@@ -247,11 +249,8 @@ def smooth(curve: np.ndarray, window: int = SMOOTH) -> np.ndarray:
     >>> smooth(np.array([0.0, 2.0, 4.0, 6.0]), window=2)
     array([0., 1., 3., 5.])
     """
-    curve = np.asarray(curve, dtype=float)
-    cumulative = np.cumsum(np.insert(curve, 0, 0.0))
-    index = np.arange(1, len(curve) + 1)
-    start = np.maximum(index - window, 0)
-    return (cumulative[index] - cumulative[start]) / (index - start)
+    curve = np.asarray(curve, dtype=float)  # (a cumulative sum would round 1.0 to 0.99999...)
+    return np.array([curve[max(0, i - window + 1) : i + 1].mean() for i in range(len(curve))])
 
 
 def steps_to_reach(steps: np.ndarray, curve: np.ndarray, target: float) -> float:
@@ -283,7 +282,9 @@ def sample_efficiency_ratio(steps: np.ndarray, baseline: np.ndarray, method: np.
     target = fraction * final_score(steps, baseline)
     b, m = smooth(baseline, window), smooth(method, window)
     first = steps[1] if len(steps) > 1 else steps[0]  # step 0 is the untrained network
-    baseline_steps = max(steps_to_reach(steps, b, target), first)
+    # The baseline has its final score at its last step by definition, even where smoothing
+    # keeps its curve a hair below it.
+    baseline_steps = min(max(steps_to_reach(steps, b, target), first), float(steps[-1]))
     method_steps = max(steps_to_reach(steps, m, target), first)
     bound = "="
     if math.isinf(method_steps):

@@ -1,0 +1,172 @@
+"""Reports: the statistics on curves whose answer is known, and a whole report from fixture runs."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rliable")
+from snapshotrl import report  # noqa: E402
+from snapshotrl.cli import main  # noqa: E402
+
+
+def test_iqm_is_the_mean_of_the_middle_half():
+    scores = np.arange(12.0).reshape(4, 3)  # 0..11: the middle half is 3..8
+    assert report.iqm(scores) == pytest.approx(np.mean(np.arange(3, 9)))
+    with_outliers = np.array([[0.4, 0.5], [0.5, 0.6], [0.45, 0.55], [100.0, -100.0]])
+    assert 0.4 < report.iqm(with_outliers) < 0.6  # robust where the mean is not
+    assert abs(with_outliers.mean() - 0.5) < 1e-9 or with_outliers.mean() != report.iqm(with_outliers)
+
+
+def test_the_95_percent_intervals_contain_the_true_mean_about_95_percent_of_the_time():
+    rng = np.random.default_rng(0)
+    truth, hits, trials = 0.5, {"Mean": 0, "IQM": 0}, 40
+    for trial in range(trials):
+        scores = rng.normal(truth, 0.1, size=(10, 3))  # 10 seeds x 3 envs, symmetric: IQM's truth is 0.5 too
+        estimates = report.interval_estimates({"m": scores}, reps=300, seed=trial)["m"]
+        for name in hits:
+            point, low, high = (float(np.ravel(a)[0]) for a in estimates[name])
+            assert low <= point <= high
+            hits[name] += low <= truth <= high
+    for name, count in hits.items():
+        assert 0.8 <= count / trials <= 1.0, (name, count)
+
+
+def test_intervals_of_curves_are_per_step():
+    steps = 7
+    curves = np.broadcast_to(np.linspace(0, 1, steps), (5, 2, steps)) + np.random.default_rng(1).normal(0, 0.01, (5, 2, steps))
+    point, low, high = report.interval_estimates({"m": curves}, reps=200)["m"]["Mean"]
+    assert point.shape == low.shape == high.shape == (steps,)
+    np.testing.assert_allclose(point, np.linspace(0, 1, steps), atol=0.02)
+    assert np.all(low <= point) and np.all(point <= high)
+
+
+def test_probability_of_improvement():
+    better, worse = np.full((4, 3), 0.9), np.full((4, 3), 0.1)
+    assert report.probability_of_improvement(better, worse, reps=100)[0] == 1.0
+    assert report.probability_of_improvement(worse, better, reps=100)[0] == 0.0
+    assert report.probability_of_improvement(worse, worse, reps=100)[0] == 0.5  # ties count half
+
+
+def test_sample_efficiency_ratio_of_a_method_twice_as_fast():
+    steps = np.arange(0, 300_001, 5_000)
+    baseline = np.minimum(steps / 200_000, 1.0)
+    twice_as_fast = np.minimum(steps / 100_000, 1.0)
+    ratio = report.sample_efficiency_ratio(steps, baseline, twice_as_fast, window=1)
+    assert (ratio["target"], ratio["baseline_steps"], ratio["method_steps"], ratio["ratio"]) == (1.0, 200_000, 100_000, 2.0)
+    half = report.sample_efficiency_ratio(steps, baseline, twice_as_fast, fraction=0.5, window=1)
+    assert (half["baseline_steps"], half["method_steps"], half["ratio"]) == (100_000, 50_000, 2.0)
+    # Slower: a ratio below 1. Never there: an upper bound, marked as such.
+    assert report.sample_efficiency_ratio(steps, twice_as_fast, baseline, window=1)["ratio"] == 0.5
+    never = report.sample_efficiency_ratio(steps, baseline, 0.5 * baseline, window=1)
+    assert never["bound"] == "<" and never["ratio"] == pytest.approx(200_000 / 305_000)
+    # Smoothing delays a noisy curve's first crossing: one lucky evaluation does not count.
+    spiky = baseline.copy()
+    spiky[4] = 1.0  # a single evaluation at the target at 20k steps
+    assert report.sample_efficiency_ratio(steps, baseline, spiky, window=1)["ratio"] == 10.0
+    assert report.sample_efficiency_ratio(steps, baseline, spiky, window=5)["ratio"] < 1.5
+
+
+def test_scores_are_normalised_between_random_and_teacher():
+    np.testing.assert_allclose(report.normalise(np.array([-50.0, 0.0, 1000.0]), random=0.0, teacher=1000.0), [-0.05, 0, 1])
+
+
+# --------------------------------------------------------------------------------------
+# A whole report from fixture runs
+
+REFERENCES = {"Hopper-v4": {"random": 20.0, "teacher": 3500.0}, "Walker2d-v4": {"random": 0.0, "teacher": 4000.0}}
+STEPS = np.arange(0, 200_001, 5_000)
+
+
+def write_run(root, env, method, seed, curve, *, tag="", config=None, sources=None, total=200_000):
+    name = f"{env}__td3__{method}__seed{seed}" + (f"__{tag}" if tag else "")
+    run_dir = root / name
+    run_dir.mkdir(parents=True)
+    settings = {"algorithm": "td3", "env_id": env, "method": method, "seed": seed, "total_timesteps": total,
+                "phase_steps": 50_000, "clusters": 6, "truncate": 100, **(config or {})}  # fmt: skip
+    (run_dir / "config.json").write_text(json.dumps(settings))
+    (run_dir / "versions.json").write_text(json.dumps({"snapshotrl": "test"}))
+    ref = REFERENCES[env]
+    lines = ["step,return_mean,return_std,episode_lengths,returns,wall_time,in_phase"]
+    for step, score in zip(STEPS[: len(curve)], curve):
+        ret = ref["random"] + score * (ref["teacher"] - ref["random"])
+        lines.append(f"{step},{ret:.4f},0,1000,{ret:.4f},{step / 100:.1f},{int(step < 50_000)}")
+    (run_dir / "evaluations.csv").write_text("\n".join(lines) + "\n")
+    if sources is not None:
+        (run_dir / "sources.json").write_text(json.dumps(sources))
+
+
+@pytest.fixture(scope="module")
+def fixture_runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    rng = np.random.default_rng(0)
+    speed = {"baseline": 150_000, "baseline+stt": 160_000, "srl": 120_000, "srl+sc": 110_000, "srl+stt": 90_000,
+             "s3rl": 75_000, "jsrl": 100_000}  # steps to the plateau: s3rl twice as fast as the baseline
+    for env in REFERENCES:
+        for method, to_plateau in speed.items():
+            if env != "Hopper-v4" and method not in ("baseline", "s3rl", "jsrl"):
+                continue  # the ablation only on Hopper, as in the reproduction
+            for seed in (1, 2, 3):
+                curve = 0.8 * np.minimum(STEPS / to_plateau, 1.0) + rng.normal(0, 0.01, len(STEPS))
+                write_run(root, env, method, seed, curve)
+    for k, scale in ((2, 0.6), (10, 0.9)):
+        for seed in (1, 2, 3):
+            write_run(root, "Hopper-v4", "s3rl", seed, scale * np.minimum(STEPS / 75_000, 1.0), tag=f"K{k}",
+                      config={"clusters": k})  # fmt: skip
+    for t in (50, 200):
+        write_run(root, "Hopper-v4", "s3rl", 1, 0.7 * np.minimum(STEPS / 75_000, 1.0), tag=f"T{t}", config={"truncate": t})
+    for teacher, level in (("weak", 1200.0), ("mid", 2400.0)):
+        write_run(root, "Hopper-v4", "s3rl", 1, level / 3500 * np.minimum(STEPS / 75_000, 1.0), tag=f"teacher-{teacher}",
+                  sources={"teacher": f"{teacher}.pt", "teacher_episode_return": level})  # fmt: skip
+    (root / "Hopper-v4__td3__s3rl__seed1").joinpath("sources.json").write_text(
+        json.dumps({"teacher": "builtin", "teacher_episode_return": 3500.0}))
+    write_run(root, "Walker2d-v4", "s3rl", 4, np.zeros(10))  # killed at 45k steps: left out, and said so
+    return root
+
+
+def test_a_report_from_fixture_runs_has_every_table_and_figure(fixture_runs, tmp_path):
+    refs = tmp_path / "refs.json"
+    refs.write_text(json.dumps(REFERENCES))
+    out = tmp_path / "report"
+    assert main(["report", str(fixture_runs), "--out", str(out), "--reps", "200", "--references", str(refs)]) == 0
+    text = (out / "report.md").read_text()
+    for heading in ("## How the numbers are made", "### Final scores per env", "### Against the baseline",
+                    "### What the numbers show, env by env", "### Next to the paper", "### Figures"):  # fmt: skip
+        assert heading in text, heading
+    assert "(return − random) / (teacher − random)" in text
+    assert "`Walker2d-v4__td3__s3rl__seed4` (45,000 of 200,000 steps)" in text
+    for figure in ("td3_learning_curves.png", "td3_aggregate.png", "td3_ablation.png", "td3_sweep_K.png",
+                   "td3_sweep_T.png", "td3_sweep_teacher.png"):  # fmt: skip
+        assert (out / figure).stat().st_size > 10_000, figure
+        assert f"]({figure})" in text, figure
+
+    headline = json.loads((out / "headline.json").read_text())
+    s3rl = headline["td3/s3rl"]
+    assert s3rl["envs"] == ["Hopper-v4", "Walker2d-v4"] and s3rl["runs"] == 6
+    point, low, high = s3rl["final_mean"]
+    assert low <= point <= high and point == pytest.approx(0.8, abs=0.02)
+    # Both end on the same plateau: no better at the end (P ~ 0.5), but there much sooner.
+    assert s3rl["probability_of_improvement"][0] == pytest.approx(0.5, abs=0.25)
+    ratio = s3rl["ratio_at_baseline_final"]
+    assert 1.6 < ratio["ratio"] < 2.4 and ratio["ci"][0] <= ratio["ratio"] <= ratio["ci"][1]
+    assert 1.6 < s3rl["ratio_at_half"]["ratio"] < 2.4
+    assert headline["td3/jsrl"]["ratio_at_baseline_final"]["ratio"] < ratio["ratio"]
+
+
+def test_reference_scores_are_measured_once_and_stored(tmp_path):
+    path = tmp_path / "refs.json"
+    first = report.reference_scores(["Hopper-v4"], path)
+    assert first["Hopper-v4"]["teacher"] > 3000 and -50 < first["Hopper-v4"]["random"] < 100
+    stored = json.loads(path.read_text())
+    stored["Hopper-v4"]["random"] = 12.5  # a stored value is used as it is, not measured again
+    path.write_text(json.dumps(stored))
+    assert report.reference_scores(["Hopper-v4"], path)["Hopper-v4"]["random"] == 12.5
+
+
+def test_no_runs_is_a_clear_error(tmp_path, capsys):
+    assert main(["report", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
+    assert "no runs" in capsys.readouterr().err
+    assert math.isinf(report.steps_to_reach(np.array([0, 1]), np.array([0.0, 0.1]), 1.0))

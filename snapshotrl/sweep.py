@@ -124,9 +124,8 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
 
     >>> cells = grid({"env": "Hopper-v4", "method": ["baseline", "s3rl"], "seed": [1, 2], "clusters": [3, 6]})
     >>> [c.name for c in cells]  # doctest: +NORMALIZE_WHITESPACE
-    ['Hopper-v4__td3__baseline__seed1', 'Hopper-v4__td3__baseline__seed2',
-     'Hopper-v4__td3__s3rl__seed1__K3', 'Hopper-v4__td3__s3rl__seed1',
-     'Hopper-v4__td3__s3rl__seed2__K3', 'Hopper-v4__td3__s3rl__seed2']
+    ['Hopper-v4__td3__baseline__seed1', 'Hopper-v4__td3__s3rl__seed1__K3', 'Hopper-v4__td3__s3rl__seed1',
+     'Hopper-v4__td3__baseline__seed2', 'Hopper-v4__td3__s3rl__seed2__K3', 'Hopper-v4__td3__s3rl__seed2']
     """
     spec = {ALIASES.get(k, k): v for k, v in spec.items() if k != "out"}
     unknown_methods = [m for m in _as_list(spec.get("method", "s3rl")) if m not in METHODS]
@@ -147,8 +146,9 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
         if not values:
             raise ValueError(f"{key} = [] leaves the sweep empty")
     swept = {k for k, v in axes.items() if len(v) > 1}
-    # env outermost and seed innermost: the first cells to finish cover one env and one method.
-    order = ["env_id", "method", "seed"] + sorted(set(axes) - {"env_id", "method", "seed"})
+    # env outermost, then seed, then method: the first runs to finish are whole comparisons
+    # (baseline and method on the same seed), so a sweep stopped half-way is still useful.
+    order = ["env_id", "seed", "method"] + sorted(set(axes) - {"env_id", "method", "seed"})
 
     cells: list[Cell] = []
     seen: set[str] = set()

@@ -321,7 +321,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         _parser().print_help()
         return 0
-    from .errors import SnapshotError
+    from .errors import MissingDependencyError, SnapshotError
 
     warnings.filterwarnings("ignore", message=".*is out of date.*")  # -v4 ids are the paper's
     try:
@@ -343,7 +343,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == "teacher":
             _teacher_export(args)
         return 0
-    except (SnapshotError, FileNotFoundError, FileExistsError, ValueError) as error:
+    except (SnapshotError, MissingDependencyError, FileNotFoundError, FileExistsError, ValueError) as error:
         print(f"snapshotrl: error: {error}", file=sys.stderr)
         return 2
     except Exception as error:  # gymnasium's unknown-env errors and the like: one line, no trace

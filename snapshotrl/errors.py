@@ -20,3 +20,7 @@ class SnapshotMismatchError(SnapshotError, ValueError):
 
 class DatasetFileError(SnapshotError, ValueError):
     """A dataset file is truncated, corrupted, or not a snapshotrl dataset."""
+
+
+class MissingDependencyError(ImportError):
+    """An optional dependency (an extra such as ``snapshotrl[experiments]``) is not installed."""

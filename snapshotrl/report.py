@@ -39,6 +39,8 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from .errors import MissingDependencyError
+
 __all__ = ["Run", "find_runs", "reference_scores", "normalise", "aggregate_curves", "final_scores",
            "interval_estimates", "probability_of_improvement", "sample_efficiency_ratio", "steps_to_reach",
            "write_report"]  # fmt: skip
@@ -573,6 +575,11 @@ def _variant_order(variants: Iterable[str]) -> list[str]:
 def write_report(roots: Sequence[str | Path], out: str | Path, *, baseline: str = "baseline", reps: int = 2000,
                  paper: bool = True, references_path: str | Path | None = None, command: str = "") -> Path:  # fmt: skip
     """Read the runs under ``roots``, write ``out/report.md`` and its figures; returns its path."""
+    try:
+        import matplotlib  # noqa: F401
+        import rliable  # noqa: F401
+    except ImportError:
+        raise MissingDependencyError("snapshotrl report needs rliable and matplotlib: pip install 'snapshotrl[experiments]'") from None
     out = Path(out)
     runs = find_runs(roots)
     if not runs:

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
+from .errors import MissingDependencyError
 from .experiment import ALGORITHMS, algorithm, run_name
 from .wrappers import METHODS, method_settings
 
@@ -247,7 +248,10 @@ def run_sweep(cells: Iterable[Cell], out: str | os.PathLike, *, address: str | N
     local Ray with ``cpus`` cores (default: all). Each outcome is appended to
     ``out/sweep_log.jsonl`` as it comes in, so a crash of the sweep itself loses nothing.
     """
-    import ray
+    try:
+        import ray
+    except ImportError:
+        raise MissingDependencyError("snapshotrl sweep runs on Ray: pip install 'snapshotrl[experiments]'") from None
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -269,3 +269,21 @@ def test_ppo_bootstraps_truncated_episodes(tmp_path, monkeypatch):
                    method="baseline+stt", truncate=10, phase_steps=300))  # fmt: skip
     rollouts = 300 // PPO_TINY["num_steps"]
     assert len(added) == 300 // 10 + rollouts  # one per truncation, plus one per rollout's end
+
+
+def test_a_run_being_trained_cannot_be_trained_by_a_second_process(tmp_path):
+    import subprocess
+    import sys
+
+    files = common.RunFiles(tmp_path / "run", td3.TD3Config(), "td3", resume=False)
+    second = subprocess.run([sys.executable, "-c", (
+        "from snapshotrl.algos import common, td3\n"
+        f"common.RunFiles({str(tmp_path / 'run')!r}, td3.TD3Config(), 'td3', resume=True)")],
+        capture_output=True, text=True)  # fmt: skip
+    assert second.returncode != 0 and "being trained by another process" in second.stderr
+    files.close()  # the run ends: now it can be resumed elsewhere
+    third = subprocess.run([sys.executable, "-c", (
+        "from snapshotrl.algos import common, td3\n"
+        f"common.RunFiles({str(tmp_path / 'run')!r}, td3.TD3Config(), 'td3', resume=True)")],
+        capture_output=True, text=True)  # fmt: skip
+    assert third.returncode == 0, third.stderr

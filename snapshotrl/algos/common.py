@@ -276,6 +276,7 @@ class RunFiles:
             raise FileExistsError(f"{self.root} already holds a run; pass --resume to continue it "
                                   "or choose another --out")  # fmt: skip
         self.root.mkdir(parents=True, exist_ok=True)
+        self._lock = _lock_run(self.root)
         record = {"algorithm": algorithm, **config_dict(config)}
         config_path = self.root / "config.json"
         if resume and config_path.exists():
@@ -343,6 +344,28 @@ class RunFiles:
     def close(self) -> None:
         if self.writer is not None:
             self.writer.close()
+        if self._lock is not None:
+            self._lock.close()  # releases the lock
+            self._lock = None
+
+
+def _lock_run(root: Path):
+    """Hold ``root/.lock`` while this process trains there, so that a second process (a sweep
+    started twice, a stray --resume) fails at once instead of writing into the same files.
+    A POSIX record lock: the OS drops it when the process dies, so a killed run never leaves a
+    stale lock; a process may re-take its own (a resume after an exception in the same process).
+    """
+    try:
+        import fcntl
+    except ImportError:  # not on POSIX: no lock
+        return None
+    handle = open(root / ".lock", "a+")
+    try:
+        fcntl.lockf(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        raise FileExistsError(f"{root} is being trained by another process right now") from None
+    return handle
 
 
 def _write_atomic(path: Path, text: str) -> None:

@@ -416,6 +416,12 @@ def _mean_ci(matrix: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[np.nd
     return matrix.mean(0), low, high
 
 
+def _smoothed(matrix: np.ndarray) -> np.ndarray:
+    """Each run's curve (the last axis) as a running mean over SMOOTH evaluations, for figures:
+    one TD3 evaluation swings too much to see a trend in (tables use the raw evaluations)."""
+    return np.apply_along_axis(smooth, -1, matrix)
+
+
 def _phase(scores: Scores, variants: Sequence[str]) -> int:
     for variant in variants:
         if variant != "baseline":
@@ -437,7 +443,7 @@ def plot_env_curves(scores: Scores, variants: Sequence[str], references: dict[st
             if env not in scores.raw.get(variant, {}):
                 continue
             matrix = scores.raw[variant][env]
-            mean, low, high = _mean_ci(matrix)
+            mean, low, high = _mean_ci(_smoothed(matrix))
             ax.plot(k, mean, color=colors[variant], label=f"{variant} ({len(matrix)} seeds)")
             ax.fill_between(k, low, high, color=colors[variant], alpha=0.2, linewidth=0)
         ref = references[env]
@@ -448,7 +454,8 @@ def plot_env_curves(scores: Scores, variants: Sequence[str], references: dict[st
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("evaluation return")
     axes[0][0].legend(loc="upper left", fontsize=7)
-    fig.suptitle(f"{scores.algo.upper()}: learning curves (mean over seeds, 95% bootstrap CI)", fontsize=10)
+    fig.suptitle(f"{scores.algo.upper()}: learning curves (mean over seeds, 95% bootstrap CI; running mean "
+                 f"over {SMOOTH} evaluations)", fontsize=10)  # fmt: skip
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)
@@ -459,7 +466,7 @@ def plot_aggregate(scores: Scores, variants: Sequence[str], out: Path, *, reps: 
     """Mean and IQM of normalised scores over envs and seeds, with stratified bootstrap CIs."""
     plt = _pyplot()
     envs = scores.envs(*variants)
-    estimates = interval_estimates({v: scores.matrix(v, envs) for v in variants}, reps=reps)
+    estimates = interval_estimates({v: _smoothed(scores.matrix(v, envs)) for v in variants}, reps=reps)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), dpi=120)
     colors, phase, k = _colors(variants), _phase(scores, variants), scores.steps / 1000
     reference = paper_curves() if paper else None
@@ -476,7 +483,8 @@ def plot_aggregate(scores: Scores, variants: Sequence[str], out: Path, *, reps: 
                 keep = xs <= k[-1] * 1.05
                 ax.plot(xs[keep], np.array(reference[scores.algo][name][label])[keep], color=colors[variant],
                         linestyle="--", linewidth=1, label=f"{label}, paper (6 envs)")  # fmt: skip
-        ax.set_title(f"{name} normalised score over {', '.join(envs)}", fontsize=9)
+        ax.set_title(f"{name} normalised score over {', '.join(envs)} (running mean over {SMOOTH} evaluations)",
+                     fontsize=8)  # fmt: skip
         ax.set_xlabel("environment steps (thousands)")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("normalised score (0: random, 1: teacher)")
@@ -491,7 +499,7 @@ def plot_ablation(scores: Scores, variants: Sequence[str], out: Path, *, reps: i
     """The ablation: normalised curves (left) and final scores, IQM with 95% CI (right)."""
     plt = _pyplot()
     envs = scores.envs(*variants)
-    curves = interval_estimates({v: scores.matrix(v, envs) for v in variants}, reps=reps)
+    curves = interval_estimates({v: _smoothed(scores.matrix(v, envs)) for v in variants}, reps=reps)
     finals = interval_estimates({v: scores.matrix(v, envs, final=True) for v in variants}, reps=reps)
     fig, (left, right) = plt.subplots(1, 2, figsize=(10.5, 3.8), dpi=120, gridspec_kw={"width_ratios": [1.6, 1]})
     colors, phase, k = _colors(variants), _phase(scores, variants), scores.steps / 1000
@@ -504,7 +512,7 @@ def plot_ablation(scores: Scores, variants: Sequence[str], out: Path, *, reps: i
         f_point, f_low, f_high = (float(np.ravel(x)[0]) for x in finals[variant]["IQM"])
         right.barh(i, f_point, color=colors[variant])
         right.errorbar(f_point, i, xerr=[[f_point - f_low], [f_high - f_point]], color="k", capsize=3)
-    left.set_title(f"Mean normalised score, {', '.join(envs)}", fontsize=9)
+    left.set_title(f"Mean normalised score, {', '.join(envs)} (running mean over {SMOOTH} evaluations)", fontsize=8)
     left.set_xlabel("environment steps (thousands)")
     left.grid(alpha=0.3)
     left.legend(loc="upper left", fontsize=7)
@@ -695,7 +703,6 @@ def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, base
         md.append(row + f" {_fmt(*poi)} | {_ratio_text(*ratios[1.0])} | {_ratio_text(*ratios[0.5])} |")
         if variant in HEADLINE:
             step = int(scores.steps[-1])
-            at_end = {v: float(np.mean(scores.matrix(v, envs)[:, :, -1])) for v in (baseline, variant)}
             headline[f"{algo}/{variant}"] = {
                 "envs": envs, "runs": n_runs, "steps": step,
                 "final_mean": mean, "final_iqm": iqm_,
@@ -704,7 +711,6 @@ def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, base
                 "probability_of_improvement": poi,
                 "ratio_at_baseline_final": {**ratios[1.0][0], "ci": ratios[1.0][1]},
                 "ratio_at_half": {**ratios[0.5][0], "ci": ratios[0.5][1]},
-                "mean_score_at_last_step": at_end,
             }  # fmt: skip
         for env in envs:
             xb = np.array([final_score(scores.steps, c) for c in scores.curves[variant][env]])
@@ -744,12 +750,13 @@ def _paper_comparison(scores: Scores, variants: Sequence[str], baseline: str) ->
     at = int(np.argmin(np.abs(steps - step)))
     envs = scores.envs(*variants)
     md = ["### Next to the paper", "",
-          f"Mean normalised score at step {step:,}: ours over {', '.join(envs)}; the paper's aggregate over six envs "
+          f"Mean normalised score at step {step:,}: ours is the final score (the evaluations of the last 10% of the "
+          f"steps) over {', '.join(envs)}; the paper's is its aggregate over six envs "
           f"(Hopper, Walker2d, HalfCheetah, Ant, Swimmer, Humanoid), digitised at {int(steps[at]):,} steps; the paper "
           "does not say how it normalises, so compare the gap more than the levels.", "",
           "| method | ours | paper |", "|---|---|---|"]  # fmt: skip
     for variant in variants:
-        ours = float(np.mean(scores.matrix(variant, envs)[:, :, -1]))
+        ours = float(np.mean(scores.matrix(variant, envs, final=True)))
         label = names.get(variant)
         theirs = reference[scores.algo]["Mean"].get(label, [None] * len(steps))[at] if label else None
         md.append(f"| {variant} | {ours:.2f} | {'–' if theirs is None else f'{theirs:.2f} ({label})'} |")

@@ -226,7 +226,11 @@ def _sweep(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> None:
     from .report import write_report
 
-    command = "snapshotrl report " + " ".join(args.runs) + f" --out {args.out}"
+    command = "snapshotrl report " + " ".join(args.runs) + f" --out {args.out}" + "".join(
+        f" {flag} {value}" for flag, value, default in (("--baseline", args.baseline, "baseline"),
+                                                        ("--reps", args.reps, 2000),
+                                                        ("--references", args.references, None))
+        if value != default) + (" --no-paper" if args.no_paper else "")  # fmt: skip
     path = write_report(args.runs, args.out, baseline=args.baseline, reps=args.reps, paper=not args.no_paper,
                         references_path=args.references, command=command)  # fmt: skip
     print(f"{path}: written, with its figures in {path.parent}")

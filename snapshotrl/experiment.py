@@ -83,7 +83,7 @@ def write_sources(run_dir: Path, env_id: str, teacher: str | None, snapshots: st
     """``sources.json``: which teacher (and its card's score) or dataset a run learned from, for reports."""
     import json
 
-    record: dict[str, Any] = {"teacher": teacher, "snapshots": snapshots}
+    record: dict[str, Any] = {"requested_teacher": teacher, "teacher": teacher, "snapshots": snapshots}
     if dataset is not None:
         collection = dataset.metadata.get("collection", {})
         record["teacher"] = collection.get("teacher", teacher)
@@ -99,6 +99,15 @@ def write_sources(run_dir: Path, env_id: str, teacher: str | None, snapshots: st
     (run_dir / "sources.json").write_text(json.dumps(record, indent=2))
 
 
+def _read_sources(run_dir: Path) -> dict[str, Any]:
+    import json
+
+    try:
+        return json.loads((run_dir / "sources.json").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
 def run(algo: str, settings: dict[str, Any], *, teacher: str | None = None, snapshots: str | None = None,
         out: str = "runs", resume: bool = False, tag: str = "") -> Path:  # fmt: skip
     """Train one run; its files go to ``out/<env>__<algo>__<method>__seed<seed>[__<tag>]/``.
@@ -112,6 +121,13 @@ def run(algo: str, settings: dict[str, Any], *, teacher: str | None = None, snap
     method = method_settings(config.method)  # an unknown method fails here
     run_dir = Path(out) / (run_name(config.env_id, algo, config.method, config.seed) + (f"__{tag}" if tag else ""))
     config = dataclasses.replace(config, out=str(run_dir))
+    if (run_dir / "config.json").exists() and not resume:  # before collecting anything into it
+        raise FileExistsError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
+    uses_teacher = method is not None and (method.get("jump_start") or method.get("snapshots"))
+    kept = _read_sources(run_dir)
+    if uses_teacher and resume and kept.get("requested_teacher", teacher) != teacher:
+        raise ValueError(f"{run_dir} was started with teacher {kept['requested_teacher']!r}, not {teacher!r}: "
+                         "resume it with that one")  # fmt: skip
     dataset = prepare_snapshots(config, teacher, snapshots, run_dir)
     if dataset is not None:
         dataset.check_compatible(gym.make(config.env_id, **config.env_kwargs))

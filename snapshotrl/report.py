@@ -39,7 +39,9 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from .algos.common import run_finished
 from .errors import MissingDependencyError
+from .sweep import variant_tag
 
 __all__ = ["Run", "find_runs", "reference_scores", "normalise", "aggregate_curves", "final_scores",
            "interval_estimates", "probability_of_improvement", "sample_efficiency_ratio", "steps_to_reach",
@@ -48,6 +50,7 @@ __all__ = ["Run", "find_runs", "reference_scores", "normalise", "aggregate_curve
 FINAL_FRACTION = 0.1  # the final score averages the evaluations of the last 10% of the steps
 SMOOTH = 5  # evaluations in the running mean for the sample-efficiency ratio
 RANDOM_EPISODES = 100
+MIN_SEEDS_FOR_A_VERDICT = 3  # below this, a bootstrap interval is little more than the seeds' range
 
 
 # --------------------------------------------------------------------------------------
@@ -68,16 +71,15 @@ class Run:
     steps: np.ndarray
     returns: np.ndarray  # mean return of each evaluation
     sources: dict[str, Any] = field(default_factory=dict)
+    finished: bool = False  # it got to its total_timesteps (done.json; see run_finished)
+
+    label: str = ""  # the part of the tag that tells it from the other runs of its method
 
     @property
     def variant(self) -> str:
-        """The method and its tag: what the figures and tables call it."""
-        return self.method + (f" [{self.tag.replace('__', ', ')}]" if self.tag else "")
-
-    @property
-    def finished(self) -> bool:
-        """Whether it got to its last step (the last evaluation is made when a run finishes)."""
-        return len(self.steps) > 0 and self.steps[-1] >= int(self.config.get("total_timesteps", 0))
+        """The method and what tells it from the method's other runs: what figures and tables
+        call it (``s3rl``, ``s3rl [K3]``)."""
+        return self.method + (f" [{self.label.replace('__', ', ')}]" if self.label else "")
 
 
 def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -100,15 +102,32 @@ def find_runs(roots: Iterable[str | Path]) -> list[Run]:
             if not (run_dir / "evaluations.csv").exists():
                 continue
             config = json.loads(config_path.read_text())
-            if "algorithm" not in config or "method" not in config:
-                continue  # a teacher's run, or not one of ours
+            if "algorithm" not in config or "method" not in config or config.get("init_from"):
+                continue  # a teacher's (fine-tuning) run, or not one of ours
             steps, returns = _read_evaluations(run_dir / "evaluations.csv")
-            parts = run_dir.name.split("__")
-            tag = "__".join(parts[4:]) if len(parts) > 4 and parts[3].startswith("seed") else ""
             sources_path = run_dir / "sources.json"
             sources = json.loads(sources_path.read_text()) if sources_path.exists() else {}
+            # The variant comes from what the run *is* (its config), not from its directory's name.
+            settings = {k: v for k, v in config.items() if k != "algorithm"}
+            tag = variant_tag(config["algorithm"], settings, sources.get("requested_teacher", sources.get("teacher")))
             runs.append(Run(run_dir, config["env_id"], config["algorithm"], config["method"], int(config["seed"]),
-                            tag, config, steps, returns, sources))  # fmt: skip
+                            tag, config, steps, returns, sources, run_finished(run_dir)))  # fmt: skip
+    # Settings every run of a method shares (say, a 50k-step phase throughout) tell no run apart:
+    # they are left out of its label (and listed in the report's table of runs).
+    by_method: dict[tuple[str, str], list[Run]] = defaultdict(list)
+    for run in runs:
+        by_method[(run.algo, run.method)].append(run)
+    for group in by_method.values():
+        common = set.intersection(*(set(filter(None, r.tag.split("__"))) for r in group))
+        for run in group:
+            run.label = "__".join(p for p in run.tag.split("__") if p and p not in common)
+    seen: dict[tuple, Path] = {}
+    for run in runs:
+        key = (run.algo, run.env_id, run.variant, run.seed)
+        if key in seen:
+            raise ValueError(f"{seen[key]} and {run.path} are the same run ({run.variant}, {run.env_id}, seed "
+                             f"{run.seed}): report one of them")  # fmt: skip
+        seen[key] = run.path
     return runs
 
 
@@ -137,7 +156,13 @@ def teacher_return(env_id: str) -> float:
     """The score on the card of the env's built-in teacher."""
     from .teachers import load_teacher
 
-    card = load_teacher("builtin", env_id=env_id).card
+    from .teachers import TeacherError
+
+    try:
+        card = load_teacher("builtin", env_id=env_id).card
+    except TeacherError:
+        raise ValueError(f"no built-in teacher for {env_id} to normalise with: give its teacher's return in a "
+                         f'--references file ({{"{env_id}": {{"teacher": ...}}}})') from None
     if not card or "eval_return_mean" not in card:
         raise ValueError(f"the built-in teacher of {env_id} has no card with a score")
     return float(card["eval_return_mean"])
@@ -199,11 +224,18 @@ AGGREGATES = {
 
 
 @contextlib.contextmanager
-def _quiet():
-    """arch (under rliable) warns that RandomState is deprecated: we pass one, for reproducible CIs."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FutureWarning)
-        yield
+def _seeded(seed: int):
+    """rliable 1.2 draws its bootstrap resamples from numpy's global RNG (not from the
+    random_state it is given): seed that for reproducible intervals, and put it back after.
+    (arch, under rliable, also warns that RandomState is deprecated: quiet.)"""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            yield
+    finally:
+        np.random.set_state(state)
 
 
 def interval_estimates(scores: dict[str, np.ndarray], reps: int = 2000, seed: int = 0
@@ -219,7 +251,7 @@ def interval_estimates(scores: dict[str, np.ndarray], reps: int = 2000, seed: in
     for method, matrix in scores.items():
         out[method] = {}
         for name, func in AGGREGATES.items():
-            with _quiet():
+            with _seeded(seed):
                 point, interval = rly.get_interval_estimates(
                     {method: matrix}, lambda m, f=func: np.atleast_1d(f(m)), reps=reps,
                     random_state=np.random.RandomState(seed))  # fmt: skip
@@ -238,7 +270,7 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = 2000, s
     from rliable import library as rly
     from rliable import metrics
 
-    with _quiet():
+    with _seeded(seed):
         point, interval = rly.get_interval_estimates({"pair": [x, y]}, metrics.probability_of_improvement,
                                                      reps=reps, random_state=np.random.RandomState(seed))  # fmt: skip
     low, high = np.ravel(interval["pair"])
@@ -306,19 +338,23 @@ def final_score(steps: np.ndarray, curve: np.ndarray) -> float:
 
 
 def bootstrap_ratio(steps: np.ndarray, baseline: np.ndarray, method: np.ndarray, fraction: float,
-                    reps: int = 1000, seed: int = 0) -> tuple[float, float]:  # fmt: skip
-    """95% interval of the aggregate sample-efficiency ratio, resampling seeds within each env.
+                    reps: int = 1000, seed: int = 0) -> tuple[float, float, float]:  # fmt: skip
+    """95% interval of the aggregate sample-efficiency ratio, resampling seeds within each env,
+    and the fraction of resamples in which the method never reached the score (their ratios
+    are upper bounds).
 
     ``baseline``, ``method``: ``(runs, tasks, steps)`` normalised curves.
     """
     rng = np.random.default_rng(seed)
-    values = []
+    values, bounds = [], 0
     for _ in range(reps):
         b = np.stack([baseline[rng.integers(0, len(baseline), len(baseline)), t] for t in range(baseline.shape[1])], 1)
         m = np.stack([method[rng.integers(0, len(method), len(method)), t] for t in range(method.shape[1])], 1)
-        values.append(sample_efficiency_ratio(steps, b.mean((0, 1)), m.mean((0, 1)), fraction)["ratio"])
+        ratio = sample_efficiency_ratio(steps, b.mean((0, 1)), m.mean((0, 1)), fraction)
+        values.append(ratio["ratio"])
+        bounds += ratio["bound"] == "<"
     low, high = np.quantile(values, [0.025, 0.975], method="inverted_cdf")
-    return float(low), float(high)
+    return float(low), float(high), bounds / reps
 
 
 # --------------------------------------------------------------------------------------
@@ -358,7 +394,7 @@ def build_scores(runs: list[Run], references: dict[str, dict[str, Any]], algo: s
     mine = [r for r in runs if r.algo == algo and r.finished]
     if not mine:
         raise ValueError(f"no finished {algo} runs")
-    last = min(int(r.steps[-1]) for r in mine)
+    last = min(int(r.steps[-1]) for r in mine)  # runs of other lengths are cut to the shortest (said in the report)
     grid = np.array(sorted(set(mine[0].steps[mine[0].steps <= last].tolist())))
     curves: dict[str, dict[str, list[np.ndarray]]] = defaultdict(lambda: defaultdict(list))
     raw: dict[str, dict[str, list[np.ndarray]]] = defaultdict(lambda: defaultdict(list))
@@ -450,7 +486,7 @@ def plot_env_curves(scores: Scores, variants: Sequence[str], references: dict[st
         ax.axhline(ref["teacher"], color="k", linestyle=":", linewidth=1, label="teacher")
         ax.axhline(ref["random"], color="k", linestyle="--", linewidth=0.6, label="random")
         ax.set_title(env)
-        ax.set_xlabel("environment steps (thousands)")
+        ax.set_xlabel("the student's environment steps (thousands)")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("evaluation return")
     axes[0][0].legend(loc="upper left", fontsize=7)
@@ -485,7 +521,7 @@ def plot_aggregate(scores: Scores, variants: Sequence[str], out: Path, *, reps: 
                         linestyle="--", linewidth=1, label=f"{label}, paper (6 envs)")  # fmt: skip
         ax.set_title(f"{name} normalised score over {', '.join(envs)} (running mean over {SMOOTH} evaluations)",
                      fontsize=8)  # fmt: skip
-        ax.set_xlabel("environment steps (thousands)")
+        ax.set_xlabel("the student's environment steps (thousands)")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("normalised score (0: random, 1: teacher)")
     axes[0].legend(loc="upper left", fontsize=7)
@@ -513,7 +549,7 @@ def plot_ablation(scores: Scores, variants: Sequence[str], out: Path, *, reps: i
         right.barh(i, f_point, color=colors[variant])
         right.errorbar(f_point, i, xerr=[[f_point - f_low], [f_high - f_point]], color="k", capsize=3)
     left.set_title(f"Mean normalised score, {', '.join(envs)} (running mean over {SMOOTH} evaluations)", fontsize=8)
-    left.set_xlabel("environment steps (thousands)")
+    left.set_xlabel("the student's environment steps (thousands)")
     left.grid(alpha=0.3)
     left.legend(loc="upper left", fontsize=7)
     right.set_yticks(range(len(variants)), variants)
@@ -560,10 +596,12 @@ def _fmt(point: float, low: float, high: float, digits: int = 2) -> str:
     return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
-def _ratio_text(ratio: dict[str, float], interval: tuple[float, float] | None = None) -> str:
+def _ratio_text(ratio: dict[str, float], interval: tuple[float, float, float] | None = None) -> str:
     text = f"{'<' if ratio['bound'] == '<' else ''}{ratio['ratio']:.2f}×"
     if interval is not None:
         text += f" [{interval[0]:.2f}, {interval[1]:.2f}]"
+        if interval[2] > 0:
+            text += f" ({interval[2]:.0%} of resamples never reached it)"
     return text
 
 
@@ -608,6 +646,11 @@ def write_report(roots: Sequence[str | Path], out: str | Path, *, baseline: str 
         "- **Mean** and **IQM** (interquartile mean) over envs and seeds with **95% stratified bootstrap CIs** "
         f"({reps} resamples of the seeds within each env, `rliable`). **P(improvement)**: the probability that a "
         "run of the method beats a run of the baseline on the same env.",
+        f"- **Few seeds.** A bootstrap interval over n seeds cannot be wider than their range (with 2 seeds it *is* "
+        f"the range), so with fewer than 5 seeds per env read the intervals as rough; the env-by-env verdicts "
+        f"need at least {MIN_SEEDS_FOR_A_VERDICT} seeds on each side.",
+        "- **Steps** are the student's environment steps. S3RL's snapshots come from teacher episodes collected "
+        "before training, and JSRL's teacher roll-ins happen inside `reset()`: neither is counted.",
         "- **Sample-efficiency ratio** = steps the baseline needs to reach a score ÷ steps the method needs, at the "
         "baseline's final score and at 50% of it, on curves averaged over seeds (and envs, for the aggregate) and "
         f"smoothed over {SMOOTH} evaluations; 95% CI from resampling seeds. `<x` : the method never reached the "
@@ -642,10 +685,17 @@ def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, base
     algo = scores.algo
     variants = _variant_order(scores.curves)
     md = [f"## {algo.upper()}", ""]
-    md += ["### Runs", "", "| variant | env | seeds | steps |", "|---|---|---|---|"]
+    longer = sorted({int(r.steps[-1]) for rs in scores.runs.values() for e in rs.values() for r in e} - {int(scores.steps[-1])})
+    if longer:
+        md += [f"Runs longer than {int(scores.steps[-1]):,} steps ({', '.join(f'{s:,}' for s in longer)}) are cut to "
+               f"{int(scores.steps[-1]):,}, the shortest, so that all are compared on the same steps; report them "
+               "apart for their whole length.", ""]  # fmt: skip
+    md += ["### Runs", "", "| variant | env | seeds | steps | settings off their defaults |", "|---|---|---|---|---|"]
     for variant in variants:
         for env, runs in sorted(scores.runs[variant].items()):
-            md.append(f"| {variant} | {env} | {', '.join(str(r.seed) for r in runs)} | {int(scores.steps[-1]):,} |")
+            off = sorted({r.tag for r in runs})
+            md.append(f"| {variant} | {env} | {', '.join(str(r.seed) for r in runs)} | {int(scores.steps[-1]):,} | "
+                      f"{'; '.join(t.replace('__', ', ') for t in off if t) or 'none'} |")  # fmt: skip
     md.append("")
 
     # Per-env final scores.
@@ -662,7 +712,7 @@ def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, base
                 continue
             raw = np.array([final_score(scores.steps, c) for c in scores.raw[variant][env]])
             norm = np.array([final_score(scores.steps, c) for c in scores.curves[variant][env]])
-            mean, low, high = _mean_ci(norm[:, None])
+            mean, low, high = _mean_ci(norm[:, None], reps=reps)
             cells.append(f"{raw.mean():.0f} ± {raw.std():.0f} ({_fmt(float(mean[0]), float(low[0]), float(high[0]))})")
         md.append(f"| {variant} | " + " | ".join(cells) + " |")
     md.append("")
@@ -699,7 +749,7 @@ def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, base
         ratios = {}
         for fraction in (1.0, 0.5):
             ratio = sample_efficiency_ratio(scores.steps, b_curves.mean((0, 1)), m_curves.mean((0, 1)), fraction)
-            ratios[fraction] = (ratio, bootstrap_ratio(scores.steps, b_curves, m_curves, fraction, reps=min(reps, 1000)))
+            ratios[fraction] = (ratio, bootstrap_ratio(scores.steps, b_curves, m_curves, fraction, reps=reps))
         md.append(row + f" {_fmt(*poi)} | {_ratio_text(*ratios[1.0])} | {_ratio_text(*ratios[0.5])} |")
         if variant in HEADLINE:
             step = int(scores.steps[-1])
@@ -709,14 +759,17 @@ def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, base
                 "baseline_final_mean": tuple(float(np.ravel(a)[0]) for a in
                     interval_estimates({"b": y}, reps=reps)["b"]["Mean"]),  # noqa: E131
                 "probability_of_improvement": poi,
-                "ratio_at_baseline_final": {**ratios[1.0][0], "ci": ratios[1.0][1]},
-                "ratio_at_half": {**ratios[0.5][0], "ci": ratios[0.5][1]},
+                "ratio_at_baseline_final": {**ratios[1.0][0], "ci": ratios[1.0][1][:2], "never_reached_fraction": ratios[1.0][1][2]},
+                "ratio_at_half": {**ratios[0.5][0], "ci": ratios[0.5][1][:2], "never_reached_fraction": ratios[0.5][1][2]},
             }  # fmt: skip
         for env in envs:
             xb = np.array([final_score(scores.steps, c) for c in scores.curves[variant][env]])
             yb = np.array([final_score(scores.steps, c) for c in scores.curves[baseline][env]])
-            d, low, high = _difference_ci(xb, yb)
-            verdict = ("higher" if low > 0 else "lower" if high < 0 else "not clearly different (the CI spans 0)")
+            d, low, high = _difference_ci(xb, yb, reps=reps)
+            if min(len(xb), len(yb)) < MIN_SEEDS_FOR_A_VERDICT:
+                verdict = f"too few seeds to tell (fewer than {MIN_SEEDS_FOR_A_VERDICT} on a side)"
+            else:
+                verdict = "higher" if low > 0 else "lower" if high < 0 else "not clearly different (the CI spans 0)"
             env_ratio = sample_efficiency_ratio(scores.steps, scores.curves[baseline][env].mean(0),
                                                 scores.curves[variant][env].mean(0))  # fmt: skip
             observations.append(f"- {env}, {variant}: final normalised score {xb.mean():.2f} vs {yb.mean():.2f} for "

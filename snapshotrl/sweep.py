@@ -16,17 +16,21 @@ which overrides the file. Any run setting of the algorithm's config can be given
 ``truncate``, ``phase_steps``, ``learning_rate``, ...), and ``teacher`` (a teacher spec, as for
 ``snapshotrl train``).
 
-* **One cell, one run.** Each cell is exactly what ``snapshotrl train`` would do with the same
-  settings, in ``out/<env>__<algo>__<method>__seed<seed>[__<tag>]``. The tag names the settings
-  that differ from the defaults (``K3``, ``T50``, ``phase50000``, ``teacher-<name>``, or any
-  other swept setting), so that variants never share a directory. Settings a method does not
-  use are dropped for it (``baseline`` has no K), so a K sweep does not run the baseline K times.
+* **One cell, one run.** Each cell is what ``snapshotrl train`` does with the same settings
+  (and one torch thread, no progress bar), in ``out/<env>__<algo>__<method>__seed<seed>[__<tag>]``.
+  The tag names every setting the method uses that differs from its default (``K3``, ``T50``,
+  ``phase50000``, ``learning_rate0.001``, ``teacher-<name>``), so variants never share a
+  directory and the default run of a K sweep is the plain ``s3rl`` run. Settings a method does
+  not use are dropped for it (``baseline`` has no K), so a K sweep does not run the baseline K
+  times. Protocol settings (``eval_every``, ``checkpoint_every``, ...) make no tag: a sweep
+  that would change them for a run already on disk refuses that run (``conflict``).
 * **Ray.** ``ray.init()`` starts a local Ray with all cores by default, one run per core and
   one torch thread per run; ``address="auto"`` or ``"ray://host:10001"`` uses an existing
   cluster (every node needs snapshotrl installed and ``out`` on a shared file system).
-* **Resumable.** A finished run (``model.pt`` written, same total steps) is skipped; a killed
-  one resumes from its checkpoint; a failing run is reported at the end and does not stop the
-  others. Running the same sweep again is always safe.
+* **Resumable.** A finished run (same settings, same total steps) is skipped; a killed one
+  resumes from its checkpoint, and so does a finished one given more ``total_timesteps`` (TD3,
+  SAC); a failing run is reported at the end and does not stop the others. Running the same
+  sweep again is always safe.
 """
 
 from __future__ import annotations
@@ -56,8 +60,9 @@ ALIASES = {"env": "env_id"}
 # How a setting shows in a run's tag when it differs from its default.
 TAG_NAMES = {"clusters": "K", "truncate": "T", "phase_steps": "phase", "jsrl_horizon": "h", "jsrl_stages": "stages"}
 # Settings that are not part of what a run *is*: they never make a tag.
+# (A sweep that changes one of these for a run that exists is refused, not run into it.)
 UNTAGGED = {"env_id", "algo", "method", "seed", "total_timesteps", "eval_every", "eval_episodes",
-            "checkpoint_every", "threads", "device", "progress", "out", "matmul_precision", "snapshots"}  # fmt: skip
+            "checkpoint_every", "threads", "device", "progress", "out", "init_from"}  # fmt: skip
 
 
 def _uses(method: str) -> set[str]:
@@ -106,6 +111,8 @@ def load_sweep(path: str | os.PathLike) -> dict[str, Any]:
             spec = tomllib.load(f)
     except FileNotFoundError:
         raise FileNotFoundError(f"no sweep file at {path}") from None
+    except OSError as error:
+        raise ValueError(f"cannot read the sweep file {path}: {error.strerror}") from None
     except tomllib.TOMLDecodeError as error:
         raise ValueError(f"{path} is not valid TOML: {error}") from None
     return spec
@@ -116,8 +123,44 @@ def _as_list(value: Any) -> list[Any]:
 
 
 def _slug(value: Any) -> str:
-    text = Path(str(value)).stem if isinstance(value, str) and ("/" in value or "." in value) else str(value)
+    """A setting's value as a piece of a directory name; a teacher file by its name (and its
+    folder's, for the usual model.pt / best_model.pt)."""
+    text = str(value)
+    if isinstance(value, str) and ("/" in value or value.endswith((".pt", ".zip", ".cleanrl_model", ".npz"))):
+        path = Path(value.removeprefix("hf://"))
+        text = f"{path.parent.name}-{path.stem}" if path.stem in GENERIC_STEMS and path.parent.name else path.stem
     return re.sub(r"[^A-Za-z0-9.+-]+", "-", text).strip("-") or "x"
+
+
+GENERIC_STEMS = {"model", "best_model", "teacher", "checkpoint", "snapshots"}
+
+
+def defaults_of(algo: str) -> dict[str, Any]:
+    """The default settings of an algorithm's config."""
+    config_type, _ = algorithm(algo)
+    return {f.name: (f.default if f.default is not dataclasses.MISSING else f.default_factory())
+            for f in dataclasses.fields(config_type)}  # fmt: skip
+
+
+def variant_tag(algo: str, settings: dict[str, Any], teacher: str | None = None, snapshots: str | None = None) -> str:
+    """What makes a run a variant of its method: every setting the method uses that differs from
+    the algorithm's default (``K3``, ``T50``, ``learning_rate0.001``), and a teacher other than
+    the built-in one. The sweep names directories with it; the report groups runs by it.
+
+    >>> variant_tag("td3", {"method": "s3rl", "clusters": 3, "learning_rate": 3e-4, "seed": 4})
+    'K3'
+    >>> variant_tag("td3", {"method": "baseline", "clusters": 3}, teacher="runs/weak/model.pt")
+    ''
+    """
+    defaults = defaults_of(algo)
+    unused = METHOD_PARAMETERS - _uses(settings.get("method", defaults["method"]))
+    parts = [f"{TAG_NAMES.get(k, k)}{_slug(v)}" for k, v in sorted(settings.items())
+             if k in defaults and k not in UNTAGGED and k not in unused and v != defaults[k]]  # fmt: skip
+    if "teacher" not in unused and teacher not in (None, "builtin"):
+        parts.append(f"teacher-{_slug(teacher)}")
+    if "snapshots" not in unused and snapshots is not None:
+        parts.append(f"snapshots-{_slug(snapshots)}")
+    return "__".join(parts)
 
 
 def grid(spec: dict[str, Any]) -> list[Cell]:
@@ -146,7 +189,6 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
     for key, values in axes.items():
         if not values:
             raise ValueError(f"{key} = [] leaves the sweep empty")
-    swept = {k for k, v in axes.items() if len(v) > 1}
     # env outermost, then seed, then method: the first runs to finish are whole comparisons
     # (baseline and method on the same seed), so a sweep stopped half-way is still useful.
     order = ["env_id", "seed", "method"] + sorted(set(axes) - {"env_id", "method", "seed"})
@@ -155,8 +197,7 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
     seen: set[str] = set()
     for algo in algos:
         config_type, _ = algorithm(algo)
-        defaults = {f.name: (f.default if f.default is not dataclasses.MISSING else f.default_factory())
-                    for f in dataclasses.fields(config_type)}  # fmt: skip
+        defaults = defaults_of(algo)
         unknown = sorted(set(axes) - set(defaults) - set(SWEEP_KEYS))
         if unknown:
             raise ValueError(f"{algo} has no setting {', '.join(unknown)} (a typo? its settings: "
@@ -172,15 +213,9 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
                 chosen[key] = defaults[key]
             chosen.setdefault("threads", 1)  # one torch thread per run: Ray gives each run a core
             chosen.setdefault("progress", False)
-            # The tag: method parameters off their defaults (so K=6 of a K sweep *is* the default
-            # s3rl run, done once), and whatever else this sweep varies.
-            tag = [f"{TAG_NAMES.get(k, k)}{_slug(chosen[k])}" for k in sorted(chosen) if k not in UNTAGGED
-                   and (chosen[k] != defaults[k] if k in TAG_NAMES else k in swept)]  # fmt: skip
-            if teacher is not None and teacher != "builtin":
-                tag.append(f"teacher-{_slug(teacher)}")
-            if snapshots is not None:
-                tag.append(f"snapshots-{_slug(snapshots)}")
-            cell = Cell(algo, chosen, teacher, snapshots, "__".join(tag))
+            # Settings off their defaults name the variant (so K=6 of a K sweep *is* the
+            # default s3rl run, done once).
+            cell = Cell(algo, chosen, teacher, snapshots, variant_tag(algo, chosen, teacher, snapshots))
             if cell.key() not in seen:
                 seen.add(cell.key())
                 cells.append(cell)
@@ -195,20 +230,40 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
 # Running a sweep
 
 
-def status(cell: Cell, out: str | os.PathLike) -> str:
-    """``done`` (its model is written, with the same total steps), ``started`` (a killed run:
-    it will resume from its checkpoint) or ``new``."""
-    run_dir = Path(out) / cell.name
-    config_path = run_dir / "config.json"
+# What a resume may change, by algorithm (PPO's schedules depend on the total: it may not).
+MAY_CHANGE = {"td3": ("total_timesteps",), "sac": ("total_timesteps",), "ppo": ()}
+
+
+def conflicts(cell: Cell, out: str | os.PathLike) -> list[str]:
+    """The settings in which the run already in the cell's directory differs from the cell."""
+    from .algos.common import NOT_SETTINGS
+
+    config_path = Path(out) / cell.name / "config.json"
     if not config_path.exists():
-        return "new"
+        return []
     try:
-        config = json.loads(config_path.read_text())
+        previous = json.loads(config_path.read_text())
     except (OSError, ValueError):
-        return "started"
-    if (run_dir / "model.pt").exists() and config.get("total_timesteps") == cell.settings.get(
-        "total_timesteps", config.get("total_timesteps")
-    ):
+        return ["config.json (unreadable)"]
+    expected = {"algorithm": cell.algo, **defaults_of(cell.algo), **cell.settings}
+    skip = {*NOT_SETTINGS, *MAY_CHANGE.get(cell.algo, ())}
+    defaults = defaults_of(cell.algo)
+    return sorted(k for k, v in expected.items() if k not in skip and previous.get(k, defaults.get(k)) != v)
+
+
+def status(cell: Cell, out: str | os.PathLike) -> str:
+    """``done`` (finished, with the same total steps), ``started`` (killed or to be extended:
+    it resumes from its checkpoint), ``new``, or ``conflict`` (its directory holds a run with
+    other settings: refused, see :func:`conflicts`)."""
+    from .algos.common import run_finished
+
+    run_dir = Path(out) / cell.name
+    if not (run_dir / "config.json").exists():
+        return "new"
+    if conflicts(cell, out):
+        return "conflict"
+    total = json.loads((run_dir / "config.json").read_text()).get("total_timesteps")
+    if run_finished(run_dir) and total == cell.settings.get("total_timesteps", defaults_of(cell.algo)["total_timesteps"]):
         return "done"
     return "started"
 
@@ -253,20 +308,27 @@ def run_sweep(cells: Iterable[Cell], out: str | os.PathLike, *, address: str | N
     except ImportError:
         raise MissingDependencyError("snapshotrl sweep runs on Ray: pip install 'snapshotrl[experiments]'") from None
 
-    out = Path(out)
+    out = Path(out).resolve()  # workers on other nodes, or in another directory, find it too
     out.mkdir(parents=True, exist_ok=True)
     cells = list(cells)
     result = SweepResult()
     todo = []
     for cell in cells:
-        if status(cell, out) == "done":
+        state = status(cell, out)
+        if state == "done":
             result.skipped.append(cell.name)
+        elif state == "conflict":
+            result.failed[cell.name] = (f"{out / cell.name} holds a run with other settings "
+                                        f"({', '.join(conflicts(cell, out))}): not touched; use another out")  # fmt: skip
+            _say(f"FAILED {cell.name}: {result.failed[cell.name]}")
         else:
             todo.append(cell)
     _say(f"sweep: {len(cells)} runs in {out}: {len(result.skipped)} finished already, "
          f"{sum(status(c, out) == 'started' for c in todo)} to resume, "
          f"{sum(status(c, out) == 'new' for c in todo)} to start")  # fmt: skip
     if not todo:
+        if result.failed:
+            _say(f"sweep: nothing to run; {len(result.failed)} refused")
         return result
 
     started_here = not ray.is_initialized()
@@ -275,6 +337,8 @@ def run_sweep(cells: Iterable[Cell], out: str | os.PathLike, *, address: str | N
         # crawl (20x slower, measured). Runs are the whole point of a sweep, so run them at the
         # normal priority. (A cluster started elsewhere keeps its own setting.)
         os.environ.setdefault("RAY_worker_niceness", "0")
+        if address and cpus:
+            raise ValueError("--cpus is for a local Ray; a cluster (--address) has its own cores")
         init = {"address": address} if address else {"num_cpus": cpus or os.cpu_count() or 1}
         ray.init(**init, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
     remote = ray.remote(num_cpus=1, max_retries=0)(run_cell)

@@ -302,8 +302,8 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
       ``RecordEpisodeStatistics``' ``info["episode"]`` (teacher and student together) is moved
       to ``info["phase_episode"]["inner"]``. The episode running when the phase ends is
       truncated there.
-    * If the teacher's episode ends during the roll-in, the env is reset again and the
-      student starts that episode from the plain reset.
+    * If the episode ends during the roll-in (the teacher fell), the env is reset again and
+      the student starts that episode from the plain reset.
 
     >>> import gymnasium as gym, numpy as np, snapshotrl
     >>> env = snapshotrl.JumpStart(gym.make("Pendulum-v1"), lambda obs: np.zeros(1),
@@ -330,12 +330,14 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         if not callable(teacher):
             raise TypeError(f"teacher must be a policy, a function obs -> action; got {type(teacher).__name__}")
+        limit = env.spec.max_episode_steps if env.spec is not None else None
         if horizon is None:
-            limit = env.spec.max_episode_steps if env.spec is not None else None
             if not limit:
                 raise ValueError("the env has no time limit to take a default horizon from: pass horizon=...")
             horizon = max(limit // 2, 1)
         _check_count("horizon", horizon, 1)
+        if limit and horizon >= limit:
+            raise ValueError(f"horizon {horizon} leaves the student no steps of a {limit}-step episode")
         _check_count("stages", stages, 1)
         _check_count("phase_steps", phase_steps, 0)
         self.teacher = teacher
@@ -383,7 +385,7 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
             obs, reward, terminated, truncated, info = self.env.step(self.teacher(obs))
             self._teacher_steps += 1
             self._teacher_return += float(reward)
-            if terminated or truncated:  # the teacher failed: the student gets a plain start
+            if terminated or truncated:  # the episode ended in the roll-in: the student gets a plain start
                 self._teacher_steps, self._teacher_return = 0, 0.0
                 obs, info = self.env.reset()
                 break

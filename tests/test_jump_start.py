@@ -91,9 +91,9 @@ def test_state_dict_resumes_the_curriculum_and_the_episode():
     assert b.state_dict() == a.state_dict() and b.rollin_steps() == a.rollin_steps()
 
 
-@pytest.mark.parametrize("bad", [{"horizon": 0}, {"stages": 0}, {"phase_steps": -1}])
+@pytest.mark.parametrize("bad", [{"horizon": 0}, {"horizon": 200}, {"stages": 0}, {"phase_steps": -1}])
 def test_bad_settings_fail_clearly(bad):
-    with pytest.raises(ValueError, match=next(iter(bad))):
+    with pytest.raises(ValueError, match="horizon|student" if "horizon" in bad else next(iter(bad))):
         JumpStart(gym.make("Pendulum-v1"), lambda obs: np.zeros(1), **bad)
     with pytest.raises(TypeError, match="policy"):
         JumpStart(gym.make("Pendulum-v1"), "builtin")

@@ -97,6 +97,8 @@ def write_run(root, env, method, seed, curve, *, tag="", config=None, sources=No
     (run_dir / "evaluations.csv").write_text("\n".join(lines) + "\n")
     if sources is not None:
         (run_dir / "sources.json").write_text(json.dumps(sources))
+    if len(curve) == len(STEPS):  # it got to its end
+        (run_dir / "done.json").write_text(json.dumps({"steps": total, "total_timesteps": total}))
 
 
 @pytest.fixture(scope="module")
@@ -170,3 +172,18 @@ def test_no_runs_is_a_clear_error(tmp_path, capsys):
     assert main(["report", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
     assert "no runs" in capsys.readouterr().err
     assert math.isinf(report.steps_to_reach(np.array([0, 1]), np.array([0.0, 0.1]), 1.0))
+
+
+def test_runs_are_known_by_their_config_not_their_directory_name(tmp_path):
+    root = tmp_path / "runs"
+    curve = np.linspace(0, 0.5, len(STEPS))
+    write_run(root, "Hopper-v4", "s3rl", 1, curve)
+    write_run(root, "Hopper-v4", "s3rl", 2, curve, config={"clusters": 3})  # an untagged name, but K=3
+    write_run(root, "Hopper-v4", "baseline", 1, curve, config={"init_from": "teacher.pt"})  # a teacher's fine-tuning
+    runs = report.find_runs([root])
+    assert sorted(r.variant for r in runs) == ["s3rl", "s3rl [K3]"]
+    assert all(r.finished for r in runs)
+    copy = tmp_path / "copy"
+    write_run(copy, "Hopper-v4", "s3rl", 1, curve)
+    with pytest.raises(ValueError, match="the same run"):
+        report.find_runs([root, copy])  # one run twice would count as two seeds

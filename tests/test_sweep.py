@@ -8,7 +8,7 @@ import json
 import pytest
 
 from snapshotrl.cli import main
-from snapshotrl.sweep import Cell, grid, load_sweep, run_cell, run_sweep, status
+from snapshotrl.sweep import Cell, conflicts, grid, load_sweep, run_cell, run_sweep, status
 
 TINY = {"total_timesteps": 600, "learning_starts": 200, "eval_every": 300, "checkpoint_every": 300,
         "batch_size": 32, "phase_steps": 300, "truncate": 20, "eval_episodes": 1}  # fmt: skip
@@ -23,6 +23,7 @@ def test_the_grid_has_each_run_once_and_names_its_variants():
     assert len(cells) == 2 * 2 * sum(per_env_seed.values())
     assert "Hopper-v4__td3__s3rl__seed2__K4__teacher-teacher-b" in names
     assert "Walker2d-v4__td3__jsrl__seed1__h200" in names
+    assert len(grid({"env": "Hopper-v4", "teacher": ["a/model.pt", "b/model.pt"]})) == 2  # a-model, b-model
     baseline = next(c for c in cells if c.settings["method"] == "baseline")
     assert baseline.teacher is None and baseline.settings["clusters"] == 6 and baseline.tag == ""
     assert all(c.settings["threads"] == 1 for c in cells)  # one torch thread per Ray core
@@ -64,8 +65,10 @@ def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(tmp_path
     spec = {"env": "Hopper-v4", "method": ["baseline", "s3rl"], "teacher": ["builtin", str(tmp_path / "no.pt")],
             **TINY}  # fmt: skip
     cells = grid(spec)
-    assert [c.name for c in cells] == ["Hopper-v4__td3__baseline__seed1", "Hopper-v4__td3__s3rl__seed1__phase300__T20",
-                                       "Hopper-v4__td3__s3rl__seed1__phase300__T20__teacher-no"]  # fmt: skip
+    small = "batch_size32__learning_starts200"  # the hyper-parameters off their defaults name the runs
+    assert [c.name for c in cells] == [f"Hopper-v4__td3__baseline__seed1__{small}",
+                                       f"Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20",
+                                       f"Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20__teacher-no"]  # fmt: skip
     baseline = cells[0]
 
     # A run killed after its checkpoint at step 300 (here, in this process) ...
@@ -102,11 +105,19 @@ def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(tmp_path
         (["--set", f"{k}={v}"] for k, v in TINY.items() if k != "truncate"), []) + ["--truncate", "20"]  # fmt: skip
     assert main(argv + ["--dry-run"]) == 0
     listing = capsys.readouterr().out
-    assert "done     Hopper-v4__td3__baseline__seed1\n" in listing
-    assert "new      Hopper-v4__td3__s3rl__seed1__phase300__T20__teacher-no" in listing
+    assert f"done     Hopper-v4__td3__baseline__seed1__{small}\n" in listing
+    assert f"new      Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20__teacher-no" in listing
     assert main(argv) == 1
     printed = capsys.readouterr().out
-    assert "2 finished already" in printed and "FAILED Hopper-v4__td3__s3rl__seed1__phase300__T20__teacher-no" in printed
+    assert "2 finished already" in printed and f"FAILED Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20__teacher-no" in printed
+
+    # Another protocol for runs on disk is refused, not mixed in; more steps extend a finished run.
+    other = grid({**spec, "eval_every": 200})
+    assert status(other[0], out) == "conflict" and conflicts(other[0], out) == ["eval_every"]
+    refused = run_sweep(other[:1], out, cpus=1, progress=False)
+    assert "other settings (eval_every)" in refused.failed[other[0].name]
+    longer = grid({**spec, "total_timesteps": 900})
+    assert status(longer[0], out) == "started" and status(cells[0], out) == "done"
 
 
 def test_a_cell_is_exactly_a_train_run(tmp_path):

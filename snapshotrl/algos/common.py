@@ -261,6 +261,10 @@ def config_dict(config: Any) -> dict[str, Any]:
     return {f.name: getattr(config, f.name) for f in fields(config)}
 
 
+# Config fields that say how a run is executed, not what it is: they may differ on resume.
+NOT_SETTINGS = ("progress", "threads", "device", "out")
+
+
 class RunFiles:
     """A run's directory: config.json, versions.json, evaluations.csv, checkpoint.pt, tb/,
     model.pt at the end and best_model.pt (the best evaluation's) on the way."""
@@ -272,6 +276,8 @@ class RunFiles:
         self.checkpoint = self.root / "checkpoint.pt"
         self.model = self.root / "model.pt"
         self.best_model = self.root / "best_model.pt"
+        self.done = self.root / DONE_FILE
+        self.total_timesteps = int(config.total_timesteps)
         if (self.root / "config.json").exists() and not resume:
             raise FileExistsError(f"{self.root} already holds a run; pass --resume to continue it "
                                   "or choose another --out")  # fmt: skip
@@ -283,10 +289,11 @@ class RunFiles:
             previous = json.loads(config_path.read_text())
             defaults = config_dict(type(config)())
             # A setting added to the package after the run started is no change if it has its default.
-            changed = {k for k in record if k not in (*may_change, "progress", "threads", "device")
+            changed = {k for k in record if k not in (*may_change, *NOT_SETTINGS)
                        and previous.get(k, defaults.get(k)) != record[k]}  # fmt: skip
             if changed:
                 raise ValueError(f"cannot resume {self.root} with other settings: {sorted(changed)} differ")
+        self.done.unlink(missing_ok=True)  # it goes on: not finished until it gets to its (new) end
         _write_atomic(config_path, json.dumps(record, indent=2, default=str))
         _write_atomic(self.root / "versions.json", json.dumps(versions(), indent=2))
         self.writer = None
@@ -612,6 +619,36 @@ def finish_run(files: RunFiles, evaluations: Evaluations, checkpointer: Checkpoi
     evaluations(step, wall_time)
     checkpointer.save(step, wall_time, env, obs)
     save_atomic(model, files.model)
+    _write_atomic(files.done, json.dumps({"steps": int(step), "total_timesteps": int(files.total_timesteps)}))
     for closable in (progress, evaluations, files, env):
         closable.close()
     return files.model
+
+
+DONE_FILE = "done.json"  # written last by a run that got to its end; removed when it goes on
+
+
+def run_finished(run_dir: str | os.PathLike) -> bool:
+    """Whether the run in ``run_dir`` got to the end of its ``total_timesteps``.
+
+    ``done.json`` says so (a resumed or extended run removes it until it finishes again); runs
+    made before it existed count as finished when ``model.pt`` exists and their last evaluation
+    is at ``total_timesteps``.
+    """
+    root = Path(run_dir)
+    try:
+        config = json.loads((root / "config.json").read_text())
+    except (OSError, ValueError):
+        return False
+    total = int(config.get("total_timesteps", -1))
+    done = root / DONE_FILE
+    if done.exists():
+        try:
+            return int(json.loads(done.read_text()).get("total_timesteps", -2)) == total
+        except (OSError, ValueError):
+            return False
+    if not (root / "model.pt").exists() or not (root / "evaluations.csv").exists():
+        return False
+    with open(root / "evaluations.csv") as f:
+        rows = list(csv.DictReader(f))
+    return bool(rows) and int(rows[-1]["step"]) >= total

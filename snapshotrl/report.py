@@ -470,7 +470,7 @@ def plot_env_curves(scores: Scores, variants: Sequence[str], references: dict[st
     """One panel per env: returns (mean over seeds, 95% bootstrap band), the phase shaded."""
     plt = _pyplot()
     envs = sorted({e for v in variants for e in scores.raw.get(v, {})})
-    fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 3.6), dpi=120, squeeze=False)
+    fig, axes = plt.subplots(1, len(envs), figsize=(max(4.6 * len(envs), 6.4), 3.9), dpi=120, squeeze=False)
     colors, phase, k = _colors(variants), _phase(scores, variants), scores.steps / 1000
     for ax, env in zip(axes[0], envs):
         if phase:
@@ -490,8 +490,8 @@ def plot_env_curves(scores: Scores, variants: Sequence[str], references: dict[st
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("evaluation return")
     axes[0][0].legend(loc="upper left", fontsize=7)
-    fig.suptitle(f"{scores.algo.upper()}: learning curves (mean over seeds, 95% bootstrap CI; running mean "
-                 f"over {SMOOTH} evaluations)", fontsize=10)  # fmt: skip
+    fig.suptitle(f"{scores.algo.upper()}: learning curves\nmean over seeds, 95% bootstrap CI; running mean "
+                 f"over {SMOOTH} evaluations", fontsize=9)  # fmt: skip
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)

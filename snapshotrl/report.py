@@ -728,7 +728,10 @@ def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, base
 
     # Aggregates, probability of improvement, sample efficiency: each method against the baseline.
     md += ["### Against the baseline", "",
-           f"Over the envs both have runs on. Normalised final scores; ratio = {baseline}'s steps ÷ the method's.", "",
+           f"Over the envs both have runs on. Normalised final scores; ratio = {baseline}'s steps ÷ the method's. "
+           "Aggregates take the same number of seeds on every env (rliable's stratified bootstrap needs a full "
+           "matrix): the first n by seed, n = the fewest any of these envs has (`runs` = n × envs); the "
+           "per-env tables use all.", "",
            "| variant | envs | runs | Mean | IQM | P(variant > baseline) | ratio at baseline's final | ratio at 50% of it |",
            "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     observations = []

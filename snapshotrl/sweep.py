@@ -42,11 +42,15 @@ import os
 import re
 import sys
 import time
-import tomllib
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 
 from .errors import MissingDependencyError
 from .experiment import ALGORITHMS, algorithm, run_name

@@ -592,7 +592,10 @@ from .wrappers import ABLATION, METHODS  # noqa: E402
 HEADLINE = ("baseline", "s3rl", "jsrl", "srl")  # the untagged methods of the main figures, in this order
 
 
-def _fmt(point: float, low: float, high: float, digits: int = 2) -> str:
+def _fmt(point: float, low: float, high: float, digits: int = 2, seeds: int = 2) -> str:
+    """``point [low, high]``; with one seed per env there is nothing to resample: no interval."""
+    if seeds < 2:
+        return f"{point:.{digits}f} (1 seed: no interval)"
     return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
@@ -713,7 +716,8 @@ def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, base
             raw = np.array([final_score(scores.steps, c) for c in scores.raw[variant][env]])
             norm = np.array([final_score(scores.steps, c) for c in scores.curves[variant][env]])
             mean, low, high = _mean_ci(norm[:, None], reps=reps)
-            cells.append(f"{raw.mean():.0f} ± {raw.std():.0f} ({_fmt(float(mean[0]), float(low[0]), float(high[0]))})")
+            spread = f" ± {raw.std():.0f}" if len(raw) > 1 else ""
+            cells.append(f"{raw.mean():.0f}{spread} ({_fmt(float(mean[0]), float(low[0]), float(high[0]), seeds=len(raw))})")
         md.append(f"| {variant} | " + " | ".join(cells) + " |")
     md.append("")
 
@@ -741,8 +745,9 @@ def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, base
             continue
         finals = interval_estimates({"x": scores.matrix(variant, envs, final=True)}, reps=reps)["x"]
         mean, iqm_ = (tuple(float(np.ravel(a)[0]) for a in finals[k]) for k in ("Mean", "IQM"))
-        n_runs = scores.matrix(variant, envs).shape[0] * len(envs)
-        row = f"| {variant} | {', '.join(envs)} | {n_runs} | {_fmt(*mean)} | {_fmt(*iqm_)} |"
+        seeds = scores.matrix(variant, envs).shape[0]
+        n_runs = seeds * len(envs)
+        row = f"| {variant} | {', '.join(envs)} | {n_runs} | {_fmt(*mean, seeds=seeds)} | {_fmt(*iqm_, seeds=seeds)} |"
         if variant == baseline:
             md.append(row + " – | – | – |")
             continue
@@ -753,7 +758,9 @@ def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, base
         for fraction in (1.0, 0.5):
             ratio = sample_efficiency_ratio(scores.steps, b_curves.mean((0, 1)), m_curves.mean((0, 1)), fraction)
             ratios[fraction] = (ratio, bootstrap_ratio(scores.steps, b_curves, m_curves, fraction, reps=reps))
-        md.append(row + f" {_fmt(*poi)} | {_ratio_text(*ratios[1.0])} | {_ratio_text(*ratios[0.5])} |")
+        few = min(seeds, y.shape[0]) < 2  # one seed a side: no interval to speak of
+        md.append(row + f" {_fmt(*poi, seeds=1 if few else 2)} | {_ratio_text(ratios[1.0][0], None if few else ratios[1.0][1])} | "
+                  f"{_ratio_text(ratios[0.5][0], None if few else ratios[0.5][1])} |")  # fmt: skip
         if variant in HEADLINE:
             step = int(scores.steps[-1])
             headline[f"{algo}/{variant}"] = {

@@ -187,3 +187,8 @@ def test_runs_are_known_by_their_config_not_their_directory_name(tmp_path):
     write_run(copy, "Hopper-v4", "s3rl", 1, curve)
     with pytest.raises(ValueError, match="the same run"):
         report.find_runs([root, copy])  # one run twice would count as two seeds
+
+
+def test_one_seed_gets_no_interval():
+    assert report._fmt(0.5, 0.4, 0.6, seeds=1) == "0.50 (1 seed: no interval)"
+    assert report._fmt(0.5, 0.4, 0.6, seeds=3) == "0.50 [0.40, 0.60]"

@@ -138,6 +138,9 @@ def run(algo: str, settings: dict[str, Any], *, teacher: str | None = None, snap
         loaded = load_teacher(teacher, env_id=config.env_id)
         loaded.check_env(gym.make(config.env_id, **config.env_kwargs))
         policy = loaded.policy
+        from .algos.common import make_train_env
+
+        make_train_env(config, None, policy).close()  # bad jsrl settings fail here, before the run's files exist
     if method is not None and (dataset is not None or policy is not None):
         write_sources(run_dir, config.env_id, teacher, snapshots, dataset)
     train(config, dataset, resume=resume, teacher=policy)

@@ -35,7 +35,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
@@ -43,9 +43,9 @@ from .algos.common import run_finished
 from .errors import MissingDependencyError
 from .sweep import variant_tag
 
-__all__ = ["Run", "find_runs", "reference_scores", "normalise", "aggregate_curves", "final_scores",
+__all__ = ["Run", "find_runs", "reference_scores", "normalise", "iqm", "final_score", "smooth",
            "interval_estimates", "probability_of_improvement", "sample_efficiency_ratio", "steps_to_reach",
-           "write_report"]  # fmt: skip
+           "bootstrap_ratio", "write_report"]  # fmt: skip
 
 FINAL_FRACTION = 0.1  # the final score averages the evaluations of the last 10% of the steps
 SMOOTH = 5  # evaluations in the running mean for the sample-efficiency ratio
@@ -826,6 +826,14 @@ def _paper_comparison(scores: Scores, variants: Sequence[str], baseline: str) ->
     return md + [""]
 
 
+def _varied(points: list[tuple[float, float, float, float, str]]) -> list[tuple[float, float, float, float, str]]:
+    """The points of the lines (methods) that have more than one x: a sweep, not a single run."""
+    xs: dict[str, set[float]] = defaultdict(set)
+    for point in points:
+        xs[point[4]].add(round(point[0], 6))
+    return [p for p in points if len(xs[p[4]]) > 1]
+
+
 def _parameter_figures(scores: Scores, references: dict[str, Any], out: Path) -> list[tuple[str, str]]:
     """Final score against K, T and the teacher's score, for the variants a sweep made."""
     figures = []
@@ -842,10 +850,7 @@ def _parameter_figures(scores: Scores, references: dict[str, Any], out: Path) ->
                 finals = np.array([final_score(scores.steps, c) for env in envs for c in envs[env]])
                 mean, low, high = _mean_ci(finals[:, None])
                 points.append((float(runs[0].config[key]), float(mean[0]), float(low[0]), float(high[0]), method))
-        by_method = defaultdict(set)
-        for p in points:
-            by_method[p[4]].add(p[0])
-        points = [p for p in points if len(by_method[p[4]]) > 1]
+        points = _varied(points)
         if points:
             name = f"{scores.algo}_sweep_{prefix}.png"
             plot_parameter(points, label, f"{scores.algo.upper()}: final score against {prefix}", out / name)
@@ -866,10 +871,7 @@ def _parameter_figures(scores: Scores, references: dict[str, Any], out: Path) ->
             mean, low, high = _mean_ci(finals[:, None])
             x = float(normalise(np.array([teacher]), ref["random"], ref["teacher"])[0])
             points.append((x, float(mean[0]), float(low[0]), float(high[0]), f"{method} ({env})"))
-    by_method = defaultdict(set)
-    for p in points:
-        by_method[p[4]].add(round(p[0], 6))
-    points = [p for p in points if len(by_method[p[4]]) > 1]
+    points = _varied(points)
     if points:
         name = f"{scores.algo}_sweep_teacher.png"
         plot_parameter(points, "the teacher's normalised score", f"{scores.algo.upper()}: final score against the teacher",

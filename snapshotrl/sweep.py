@@ -337,9 +337,10 @@ def run_sweep(cells: Iterable[Cell], out: str | os.PathLike, *, address: str | N
 
     started_here = not ray.is_initialized()
     if started_here:
-        # Ray starts its workers at niceness 15: next to any other busy process a run would then
-        # crawl (20x slower, measured). Runs are the whole point of a sweep, so run them at the
-        # normal priority. (A cluster started elsewhere keeps its own setting.)
+        # Ray starts its workers at niceness 15: next to any other busy process (a training run
+        # outside the sweep, a test suite) its runs then get almost no CPU. Runs are the whole
+        # point of a sweep, so run them at the normal priority. (A cluster started elsewhere
+        # keeps its own setting.)
         os.environ.setdefault("RAY_worker_niceness", "0")
         if address and cpus:
             raise ValueError("--cpus is for a local Ray; a cluster (--address) has its own cores")

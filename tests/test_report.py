@@ -17,8 +17,9 @@ def test_iqm_is_the_mean_of_the_middle_half():
     scores = np.arange(12.0).reshape(4, 3)  # 0..11: the middle half is 3..8
     assert report.iqm(scores) == pytest.approx(np.mean(np.arange(3, 9)))
     with_outliers = np.array([[0.4, 0.5], [0.5, 0.6], [0.45, 0.55], [100.0, -100.0]])
-    assert 0.4 < report.iqm(with_outliers) < 0.6  # robust where the mean is not
-    assert abs(with_outliers.mean() - 0.5) < 1e-9 or with_outliers.mean() != report.iqm(with_outliers)
+    # sorted: -100, 0.4, 0.45, 0.5, 0.5, 0.55, 0.6, 100: the middle four average 0.5; the mean is 0.375
+    assert report.iqm(with_outliers) == pytest.approx(0.5)
+    assert with_outliers.mean() == pytest.approx(0.375)
 
 
 def test_the_95_percent_intervals_contain_the_true_mean_about_95_percent_of_the_time():

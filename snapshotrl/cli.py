@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 from collections.abc import Sequence
@@ -357,6 +358,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (SnapshotError, MissingDependencyError, FileNotFoundError, FileExistsError, ValueError) as error:
         print(f"snapshotrl: error: {error}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `snapshotrl sweep --dry-run | head`: the reader left, which is fine
+        # Python would complain again when it flushes stdout at exit; point it at devnull.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # what a shell reports for a command killed by SIGPIPE
     except Exception as error:  # gymnasium's unknown-env errors and the like: one line, no trace
         if type(error).__module__.startswith("gymnasium"):
             print(f"snapshotrl: error: {error}", file=sys.stderr)

@@ -70,3 +70,14 @@ def test_training_demo_with_a_teacher(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "bit-identical: yes" in text and "baseline" in text and "s3rl" in text
     assert (tmp_path / "d" / "runs" / "learning_curves.png").stat().st_size > 10_000
+
+
+def test_a_reader_that_leaves_early_is_not_an_error(tmp_path):
+    """`snapshotrl sweep --dry-run | head -1`: the closed pipe ends the listing quietly."""
+    seeds = [str(seed) for seed in range(1, 3001)]  # more lines than a pipe buffers
+    argv = ["sweep", "--out", str(tmp_path), "--env", "Pendulum-v1", "--method", "baseline", "--seed", *seeds, "--dry-run"]
+    process = subprocess.Popen([sys.executable, "-m", "snapshotrl.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert process.stdout.readline().startswith(b"new")
+    process.stdout.close()
+    err = process.stderr.read().decode()
+    assert process.wait(timeout=120) == 141 and "Traceback" not in err and "BrokenPipe" not in err

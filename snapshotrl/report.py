@@ -31,7 +31,7 @@ import json
 import math
 import warnings
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -674,18 +674,44 @@ def write_report(roots: Sequence[str | Path], out: str | Path, *, baseline: str 
     for algo in sorted({r.algo for r in runs if r.finished}):
         scores = build_scores(runs, references, algo)
         md += _algo_section(scores, references, out, baseline=baseline, reps=reps, paper=paper, headline=headline)
-    md += ["## Versions", ""]
-    seen_versions = sorted({(r.path / "versions.json").read_text() for r in runs if (r.path / "versions.json").exists()})
-    for text in seen_versions:
-        v = json.loads(text)
-        resumes = v.pop("resumed_with", [])
-        md.append("- " + ", ".join(f"{k} {v[k]}" for k in v))
-        for later in resumes:  # only what the resume changed
-            md.append("  - resumed with " + ", ".join(f"{k} {later[k]}" for k in later if later[k] != v.get(k)))
-    md.append("")
+    md += ["## Versions", "", *_versions_section(runs), ""]
     (out / "report.md").write_text("\n".join(md))
     (out / "headline.json").write_text(json.dumps(headline, indent=2) + "\n")
     return out / "report.md"
+
+
+def _versions_section(runs: Sequence[Run]) -> list[str]:
+    """One line per set of package versions with the runs made under it; the snapshotrl commits
+    each started from (many, over a reproduction made in several sessions) go on a line below,
+    and a resume under other versions says only what it changed."""
+    groups: dict[str, dict[str, Any]] = {}
+    for run in runs:
+        path = run.path / "versions.json"
+        if not path.exists():
+            continue
+        versions = json.loads(path.read_text())
+        resumes = versions.pop("resumed_with", [])
+        commit = versions.pop("snapshotrl_commit", None)
+        line = ", ".join(f"{k} {versions[k]}" for k in versions)
+        group = groups.setdefault(line, {"runs": 0, "commits": Counter(), "resumes": []})
+        group["runs"] += 1
+        if commit:
+            group["commits"][commit[:7]] += 1
+        started = {**versions, "snapshotrl_commit": commit}
+        for later in resumes:  # only what the resume changed
+            changed = [_version_text(k, later[k]) for k in later if later[k] != started.get(k)]
+            group["resumes"].append(f"  - {run.path.name} resumed with {', '.join(changed) or 'the same versions'}")
+    md = []
+    for line, group in sorted(groups.items()):
+        md.append(f"- {line}: {group['runs']} run{'s' if group['runs'] != 1 else ''}")
+        if group["commits"]:
+            md.append("  - snapshotrl commits: " + ", ".join(f"{c} ({n})" for c, n in sorted(group["commits"].items())))
+        md += sorted(group["resumes"])
+    return md
+
+
+def _version_text(key: str, value: Any) -> str:
+    return f"commit {str(value)[:7]}" if key == "snapshotrl_commit" else f"{key} {value}"
 
 
 def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, baseline: str, reps: int,

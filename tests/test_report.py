@@ -128,7 +128,8 @@ def fixture_runs(tmp_path_factory):
         json.dumps({"teacher": "builtin", "teacher_episode_return": 3500.0}))
     write_run(root, "Walker2d-v4", "s3rl", 4, np.zeros(10))  # killed at 45k steps: left out, and said so
     (root / "Hopper-v4__td3__baseline__seed2" / "versions.json").write_text(
-        json.dumps({"snapshotrl": "test", "torch": "2.13.0", "resumed_with": [{"snapshotrl": "test", "torch": "2.14.0"}]}))
+        json.dumps({"snapshotrl": "test", "torch": "2.13.0", "snapshotrl_commit": "abcdef0123",
+                    "resumed_with": [{"snapshotrl": "test", "torch": "2.14.0", "snapshotrl_commit": "9876543210"}]}))
     return root
 
 
@@ -143,7 +144,8 @@ def test_a_report_from_fixture_runs_has_every_table_and_figure(fixture_runs, tmp
         assert heading in text, heading
     assert "(return − random) / (teacher − random)" in text
     assert "`Walker2d-v4__td3__s3rl__seed4` (45,000 of 200,000 steps)" in text
-    assert "- snapshotrl test, torch 2.13.0\n  - resumed with torch 2.14.0\n" in text
+    assert ("- snapshotrl test, torch 2.13.0: 1 run\n  - snapshotrl commits: abcdef0 (1)\n"
+            "  - Hopper-v4__td3__baseline__seed2 resumed with torch 2.14.0, commit 9876543\n") in text
     for figure in ("td3_learning_curves.png", "td3_aggregate.png", "td3_ablation.png", "td3_sweep_K.png",
                    "td3_sweep_T.png", "td3_sweep_teacher.png"):  # fmt: skip
         assert (out / figure).stat().st_size > 10_000, figure

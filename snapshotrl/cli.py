@@ -197,7 +197,7 @@ def _train(args: argparse.Namespace) -> None:
 def _sweep(args: argparse.Namespace) -> int:
     import json
 
-    from .sweep import grid, load_sweep, preflight, run_sweep, status
+    from .sweep import conflicts, grid, load_sweep, preflight, run_sweep, status
 
     spec = load_sweep(args.spec) if args.spec else {}
     overrides = {"env": args.env, "algo": args.algo, "method": args.method, "seed": args.seed,
@@ -220,14 +220,19 @@ def _sweep(args: argparse.Namespace) -> int:
         raise ValueError("give a sweep file or --env (see snapshotrl sweep --help)")
     out = spec.get("out", "runs")
     cells = grid(spec)
-    if args.dry_run:
+    if args.dry_run:  # exit status 1 if a run would be refused, as the sweep itself would end
         checked: dict = {}
+        refused = 0
         for cell in cells:
             state = status(cell, out)
-            problem = preflight(cell, checked) if state in ("new", "started") else None
+            if state == "conflict":
+                problem = f"its directory holds a run with other {', '.join(conflicts(cell, out))}"
+            else:
+                problem = preflight(cell, checked) if state in ("new", "started") else None
+            refused += problem is not None
             print(f"{state:8} {cell.name}" + (f"  (cannot start: {problem})" if problem else ""))
-        print(f"{len(cells)} runs in {out}")
-        return 0
+        print(f"{len(cells)} runs in {out}" + (f", {refused} of them refused" if refused else ""))
+        return 1 if refused else 0
     return 0 if run_sweep(cells, out, address=args.address, cpus=args.cpus).ok else 1
 
 

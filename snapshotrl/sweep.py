@@ -294,7 +294,10 @@ def conflicts(cell: Cell, out: str | os.PathLike) -> list[str]:
     expected = {"algorithm": cell.algo, **defaults_of(cell.algo), **cell.settings}
     skip = {*NOT_SETTINGS, *MAY_CHANGE.get(cell.algo, ())}
     defaults = defaults_of(cell.algo)
-    return sorted(k for k, v in expected.items() if k not in skip and previous.get(k, defaults.get(k)) != v)
+    differ = [k for k, v in expected.items() if k not in skip and previous.get(k, defaults.get(k)) != v]
+    if "total_timesteps" in skip and expected["total_timesteps"] < previous.get("total_timesteps", 0):
+        differ.append("total_timesteps")  # a run can be extended, not shortened (see RunFiles)
+    return sorted(differ)
 
 
 def status(cell: Cell, out: str | os.PathLike) -> str:

@@ -72,8 +72,9 @@ def test_runs_that_cannot_start_are_refused_before_ray_starts(tmp_path, capsys):
     assert len(errors) == 5 and not result.done and all(e.startswith("not started") for e in errors)
     assert "no built-in teacher for Pendulum-v1" in errors[0] and "no teacher file" in errors[1]
     assert "Did you mean: `Hopper`" in errors[2] and "no snapshot file" in errors[4]
-    assert main(["sweep", "--env", "Pendulum-v1", "--method", "s3rl", "--out", str(tmp_path), "--dry-run"]) == 0
-    assert "cannot start: teacher: no built-in teacher" in capsys.readouterr().out
+    assert main(["sweep", "--env", "Pendulum-v1", "--method", "s3rl", "--out", str(tmp_path), "--dry-run"]) == 1
+    listing = capsys.readouterr().out
+    assert "cannot start: teacher: no built-in teacher" in listing and "1 runs in" in listing and "1 of them refused" in listing
 
 
 def rows(path):
@@ -144,6 +145,11 @@ def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(tmp_path
     assert json.loads((out / "sweep_log.jsonl").read_text().splitlines()[-1])["status"] == "refused"
     longer = grid({**spec, "total_timesteps": 900})
     assert status(longer[0], out) == "started" and status(cells[0], out) == "done"
+    shorter = grid({**spec, "total_timesteps": 300})  # its record is past 300 steps already: refused
+    assert status(shorter[0], out) == "conflict" and conflicts(shorter[0], out) == ["total_timesteps"]
+    outcome = run_cell(shorter[0], str(out))
+    assert outcome["status"] == "failed" and "cannot shorten" in outcome["error"]
+    assert status(cells[0], out) == "done" and rows(out / baseline.name / "evaluations.csv") == after
 
 
 def test_a_cell_is_exactly_a_train_run(tmp_path):

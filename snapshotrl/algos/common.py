@@ -304,6 +304,13 @@ class RunFiles:
                        and previous.get(k, defaults.get(k)) != record[k]}  # fmt: skip
             if changed:
                 raise ValueError(f"cannot resume {self.root} with other settings: {sorted(changed)} differ")
+            before = int(previous.get("total_timesteps", self.total_timesteps))
+            if self.total_timesteps < before:
+                # Its evaluations and checkpoint may already be past the new end: a shorter run
+                # would keep them, and a later longer one would train those steps twice.
+                raise ValueError(f"cannot shorten {self.root} from {before:,} to {self.total_timesteps:,} steps: a "
+                                 "run can be extended, not shortened (the report compares runs over the steps "
+                                 "all of them have)")  # fmt: skip
         self.done.unlink(missing_ok=True)  # it goes on: not finished until it gets to its (new) end
         _write_atomic(config_path, json.dumps(record, indent=2, default=str))
         _record_versions(self.root / "versions.json", resumed=resume and self.checkpoint.exists())

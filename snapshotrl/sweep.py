@@ -193,6 +193,7 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
         raise ValueError("a sweep needs env = [...] (env ids)")
     spec.setdefault("method", "s3rl")
     spec.setdefault("seed", 1)
+    teacher_given = "teacher" in spec
     spec.setdefault("teacher", "builtin")
     # A list makes an axis; env_kwargs is a table (dict), or a list of them.
     axes = {k: _as_list(v) for k, v in spec.items()}
@@ -217,6 +218,8 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
             unused = METHOD_PARAMETERS - _uses(chosen["method"])
             teacher = None if "teacher" in unused else chosen.get("teacher")
             snapshots = None if "snapshots" in unused else chosen.get("snapshots")
+            if snapshots is not None and not teacher_given:
+                teacher = None  # the dataset is the teacher's part: an env need not have a built-in one
             chosen.pop("teacher", None)
             chosen.pop("snapshots", None)
             for key in unused & set(chosen):  # what the method ignores cannot make another run
@@ -297,7 +300,30 @@ def conflicts(cell: Cell, out: str | os.PathLike) -> list[str]:
     differ = [k for k, v in expected.items() if k not in skip and previous.get(k, defaults.get(k)) != v]
     if "total_timesteps" in skip and expected["total_timesteps"] < previous.get("total_timesteps", 0):
         differ.append("total_timesteps")  # a run can be extended, not shortened (see RunFiles)
+    # What it learned from: directory names show only a teacher's file name, so two teachers
+    # called model.pt in folders of the same name would otherwise pass for one.
+    try:
+        sources = json.loads((Path(out) / cell.name / "sources.json").read_text())
+    except (OSError, ValueError):
+        sources = None
+    if sources is not None:
+        teacher_used = "teacher" in _uses(cell.settings["method"]) and cell.snapshots is None  # a dataset is used instead
+        requested = sources.get("requested_teacher", sources.get("teacher"))  # older runs have only "teacher"
+        if teacher_used and not _same_source(requested, cell.teacher):
+            differ.append("teacher")
+        if not _same_source(sources.get("snapshots"), cell.snapshots):
+            differ.append("snapshots")
     return sorted(differ)
+
+
+def _same_source(recorded: str | None, requested: str | None) -> bool:
+    """The same teacher or dataset: the same text, or paths to the same file."""
+    if recorded == requested or recorded is None or requested is None:
+        return recorded == requested
+    try:
+        return Path(recorded).resolve() == Path(requested).resolve()
+    except (OSError, ValueError):
+        return False
 
 
 def status(cell: Cell, out: str | os.PathLike) -> str:

@@ -8,7 +8,7 @@ import json
 import pytest
 
 from snapshotrl.cli import main
-from snapshotrl.sweep import Cell, conflicts, grid, load_sweep, run_cell, run_sweep, status
+from snapshotrl.sweep import Cell, conflicts, grid, load_sweep, preflight, run_cell, run_sweep, status
 
 TINY = {"total_timesteps": 600, "learning_starts": 200, "eval_every": 300, "checkpoint_every": 300,
         "batch_size": 32, "phase_steps": 300, "truncate": 20, "eval_episodes": 1}  # fmt: skip
@@ -172,3 +172,42 @@ def test_a_finished_run_without_its_model_files_is_still_done(tmp_path):
     (run_dir / "evaluations.csv").write_text(  # killed before its last evaluation: not done
         ",".join(rows_[0]) + "\n" + "".join(",".join(r.values()) + "\n" for r in rows_[:-1]))
     assert status(cell, tmp_path) == "started"
+
+
+def _fake_run_on_disk(cell, out, sources):
+    from snapshotrl.sweep import defaults_of
+
+    run_dir = out / cell.name
+    run_dir.mkdir(parents=True)
+    config = {"algorithm": cell.algo, **defaults_of(cell.algo), **cell.settings}
+    (run_dir / "config.json").write_text(json.dumps(config))
+    (run_dir / "sources.json").write_text(json.dumps(sources))
+
+
+def test_a_run_from_another_teacher_or_dataset_is_a_conflict_not_done(tmp_path, monkeypatch):
+    """Directory names show a teacher by its file name only: two model.pt files in folders of
+    the same name give the same name, and sources.json tells them apart."""
+    monkeypatch.chdir(tmp_path)
+    (cell,) = grid({"env": "Hopper-v4", "method": "s3rl", "teacher": "a/weak/model.pt"})
+    _fake_run_on_disk(cell, tmp_path / "runs", {"requested_teacher": "b/weak/model.pt", "snapshots": None})
+    assert cell.name.endswith("__teacher-weak-model") and status(cell, tmp_path / "runs") == "conflict"
+    assert conflicts(cell, tmp_path / "runs") == ["teacher"]
+    (same,) = grid({"env": "Hopper-v4", "method": "s3rl", "teacher": str(tmp_path / "b/weak/model.pt")})
+    assert conflicts(same, tmp_path / "runs") == []  # the same file, spelled another way
+
+    (srl,) = grid({"env": "Hopper-v4", "method": "srl", "snapshots": "mine/snapshots.npz"})
+    _fake_run_on_disk(srl, tmp_path / "runs", {"requested_teacher": None, "snapshots": "theirs/snapshots.npz"})
+    assert conflicts(srl, tmp_path / "runs") == ["snapshots"]
+
+
+def test_a_dataset_needs_no_built_in_teacher(tmp_path):
+    """With snapshots given, the teacher is the dataset's business: an env without a built-in
+    teacher can be swept (unless a teacher is asked for)."""
+    dataset = tmp_path / "pendulum.npz"
+    dataset.write_bytes(b"checked by the run, not here")
+    (cell,) = grid({"env": "Pendulum-v1", "method": "s3rl", "snapshots": str(dataset)})
+    assert cell.teacher is None and preflight(cell) is None
+    (asked,) = grid({"env": "Pendulum-v1", "method": "s3rl", "snapshots": str(dataset), "teacher": "builtin"})
+    assert "no built-in teacher for Pendulum-v1" in preflight(asked)
+    (jsrl,) = grid({"env": "Pendulum-v1", "method": "jsrl", "snapshots": str(dataset)})
+    assert jsrl.teacher == "builtin" and "no built-in teacher" in preflight(jsrl)  # jsrl's teacher plays

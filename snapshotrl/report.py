@@ -109,7 +109,8 @@ def find_runs(roots: Iterable[str | Path]) -> list[Run]:
             sources = json.loads(sources_path.read_text()) if sources_path.exists() else {}
             # The variant comes from what the run *is* (its config), not from its directory's name.
             settings = {k: v for k, v in config.items() if k != "algorithm"}
-            tag = variant_tag(config["algorithm"], settings, sources.get("requested_teacher", sources.get("teacher")))
+            tag = variant_tag(config["algorithm"], settings, sources.get("requested_teacher", sources.get("teacher")),
+                              sources.get("snapshots"))  # fmt: skip
             runs.append(Run(run_dir, config["env_id"], config["algorithm"], config["method"], int(config["seed"]),
                             tag, config, steps, returns, sources, run_finished(run_dir)))  # fmt: skip
     # Settings every run of a method shares (say, a 50k-step phase throughout) tell no run apart:
@@ -370,6 +371,7 @@ class Scores:
     curves: dict[str, dict[str, np.ndarray]]  # variant -> env -> (seeds, steps), normalised
     raw: dict[str, dict[str, np.ndarray]]  # the same, in returns
     runs: dict[str, dict[str, list[Run]]]  # variant -> env -> its runs, in seed order
+    too_short: list[Run] = field(default_factory=list)  # finished, but under half the longest: left out
 
     def envs(self, *variants: str) -> list[str]:
         """The envs every one of ``variants`` has runs on."""
@@ -394,8 +396,20 @@ def build_scores(runs: list[Run], references: dict[str, dict[str, Any]], algo: s
     mine = [r for r in runs if r.algo == algo and r.finished]
     if not mine:
         raise ValueError(f"no finished {algo} runs")
-    last = min(int(r.steps[-1]) for r in mine)  # runs of other lengths are cut to the shortest (said in the report)
-    grid = np.array(sorted(set(mine[0].steps[mine[0].steps <= last].tolist())))
+    # Runs of other lengths are cut to the shortest (said in the report), but a run under half
+    # the longest (a smoke test left in the folder, say) is left out rather than cutting all.
+    longest = max(int(r.steps[-1]) for r in mine)
+    too_short = [r for r in mine if int(r.steps[-1]) < longest / 2]
+    mine = [r for r in mine if int(r.steps[-1]) >= longest / 2]
+    last = min(int(r.steps[-1]) for r in mine)
+    # The evaluation steps all runs have: runs evaluated on other grids are compared where they
+    # were all evaluated, not on values interpolated between evaluations.
+    common = set.intersection(*(set(r.steps[r.steps <= last].tolist()) for r in mine))
+    if len(common) < 2:
+        raise ValueError(f"the finished {algo} runs have fewer than two evaluation steps in common "
+                         f"(evaluated every {sorted({int(r.config.get('eval_every', 0)) for r in mine})} steps): "
+                         "report runs evaluated on the same steps")  # fmt: skip
+    grid = np.array(sorted(common))
     curves: dict[str, dict[str, list[np.ndarray]]] = defaultdict(lambda: defaultdict(list))
     raw: dict[str, dict[str, list[np.ndarray]]] = defaultdict(lambda: defaultdict(list))
     grouped: dict[str, dict[str, list[Run]]] = defaultdict(lambda: defaultdict(list))
@@ -406,7 +420,7 @@ def build_scores(runs: list[Run], references: dict[str, dict[str, Any]], algo: s
         curves[run.variant][run.env_id].append(normalise(returns, ref["random"], ref["teacher"]))
         grouped[run.variant][run.env_id].append(run)
     stack = lambda d: {v: {e: np.stack(c) for e, c in envs.items()} for v, envs in d.items()}  # noqa: E731
-    return Scores(algo, grid, stack(curves), stack(raw), {v: dict(e) for v, e in grouped.items()})
+    return Scores(algo, grid, stack(curves), stack(raw), {v: dict(e) for v, e in grouped.items()}, too_short)
 
 
 # --------------------------------------------------------------------------------------
@@ -724,6 +738,11 @@ def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, base
         md += [f"Runs longer than {int(scores.steps[-1]):,} steps ({', '.join(f'{s:,}' for s in longer)}) are cut to "
                f"{int(scores.steps[-1]):,}, the shortest, so that all are compared on the same steps; report them "
                "apart for their whole length.", ""]  # fmt: skip
+    if scores.too_short:
+        longest = max(int(r.steps[-1]) for rs in scores.runs.values() for e in rs.values() for r in e)
+        md += [f"**Shorter than half the longest run ({longest:,} steps), left out ({len(scores.too_short)}):** "
+               + ", ".join(f"`{r.path.name}` ({int(r.steps[-1]):,} steps)" for r in scores.too_short)
+               + "; report them apart.", ""]  # fmt: skip
     md += ["### Runs", "", "| variant | env | seeds | steps | settings off their defaults |", "|---|---|---|---|---|"]
     for variant in variants:
         for env, runs in sorted(scores.runs[variant].items()):

@@ -202,3 +202,34 @@ def test_runs_are_known_by_their_config_not_their_directory_name(tmp_path):
 def test_one_seed_gets_no_interval():
     assert report._fmt(0.5, 0.4, 0.6, seeds=1) == "0.50 (1 seed: no interval)"
     assert report._fmt(0.5, 0.4, 0.6, seeds=3) == "0.50 [0.40, 0.60]"
+
+
+def test_a_smoke_test_run_left_in_the_folder_does_not_cut_the_others(tmp_path):
+    root = tmp_path / "runs"
+    for method, speed in (("baseline", 150_000), ("s3rl", 75_000)):
+        for seed in (1, 2):
+            write_run(root, "Hopper-v4", method, seed, 0.8 * np.minimum(STEPS / speed, 1.0))
+    write_run(root, "Hopper-v4", "jsrl", 1, np.array([0.0, 0.01]), total=5_000)
+    (root / "Hopper-v4__td3__jsrl__seed1" / "done.json").write_text('{"steps": 5000, "total_timesteps": 5000}')
+    refs = tmp_path / "refs.json"
+    refs.write_text(json.dumps(REFERENCES))
+    out = tmp_path / "report"
+    assert main(["report", str(root), "--out", str(out), "--reps", "100", "--references", str(refs)]) == 0
+    text = (out / "report.md").read_text()
+    assert "left out (1):** `Hopper-v4__td3__jsrl__seed1` (5,000 steps)" in text
+    assert "| s3rl | Hopper-v4 | 1, 2 | 200,000 |" in text
+
+    # A run evaluated half as often: the runs are compared where all were evaluated.
+    sparse = root / "Hopper-v4__td3__s3rl__seed2" / "evaluations.csv"
+    lines = sparse.read_text().splitlines()
+    sparse.write_text("\n".join([lines[0], *lines[1::2]]) + "\n")
+    scores = report.build_scores(report.find_runs([root]), REFERENCES, "td3")
+    assert scores.steps.tolist() == STEPS[::2].tolist() and [r.path.name for r in scores.too_short] == [
+        "Hopper-v4__td3__jsrl__seed1"]
+
+
+def test_runs_that_differ_only_in_their_dataset_are_two_variants(tmp_path):
+    curve = np.linspace(0, 0.5, len(STEPS))
+    write_run(tmp_path, "Hopper-v4", "s3rl", 1, curve)
+    write_run(tmp_path, "Hopper-v4", "s3rl", 1, curve, tag="snapshots-mine", sources={"snapshots": "data/mine.npz"})
+    assert sorted(r.variant for r in report.find_runs([tmp_path])) == ["s3rl", "s3rl [snapshots-mine]"]

@@ -179,6 +179,17 @@ def test_a_longer_resumed_run_keeps_its_replay_buffer_in_order(tmp_path):
     assert [r["step"] for r in rows(tmp_path / "evaluations.csv")] == ["0", "300", "600"]
 
 
+def test_a_run_is_evaluated_at_its_end_and_can_be_extended_not_shortened(tmp_path):
+    settings = {"env_id": "Hopper-v4", **TINY, "total_timesteps": 400}  # not a multiple of eval_every
+    td3.train(td3.TD3Config(**settings, out=str(tmp_path)))
+    assert [r["step"] for r in rows(tmp_path / "evaluations.csv")] == ["0", "300", "400"]
+    with pytest.raises(ValueError, match="cannot shorten"):
+        td3.train(td3.TD3Config(**{**settings, "total_timesteps": 300}, out=str(tmp_path)), resume=True)
+    assert json.loads((tmp_path / "config.json").read_text())["total_timesteps"] == 400  # untouched
+    td3.train(td3.TD3Config(**{**settings, "total_timesteps": 600}, out=str(tmp_path)), resume=True)
+    assert [r["step"] for r in rows(tmp_path / "evaluations.csv")] == ["0", "300", "400", "600"]
+
+
 def test_a_resume_under_other_code_keeps_the_versions_the_run_started_with(tmp_path, monkeypatch):
     settings = {"env_id": "Hopper-v4", **TINY, "total_timesteps": 300}
     td3.train(td3.TD3Config(**settings, out=str(tmp_path)))

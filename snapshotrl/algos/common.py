@@ -559,8 +559,10 @@ class Evaluations:
         self.done = set(done)
         self.best = max(done.values(), default=-np.inf)
 
-    def __call__(self, step: int, wall_time: float) -> None:
-        if step % self.config.eval_every or step in self.done:
+    def __call__(self, step: int, wall_time: float, final: bool = False) -> None:
+        """Evaluate at multiples of ``eval_every``, and at the run's end (``final``) whatever
+        its length, so that a run shorter than ``eval_every`` is still scored."""
+        if (step % self.config.eval_every and not final) or step in self.done:
             return
         # The seeds depend on the step only, so a resumed run evaluates exactly as a whole one.
         returns, lengths = evaluate(self.policy, self.env, self.config.eval_episodes,
@@ -634,7 +636,7 @@ def load_initial_networks(path: str, algorithm: str, config: Any, networks: dict
 def finish_run(files: RunFiles, evaluations: Evaluations, checkpointer: Checkpointer, progress: Progress,
                env: gym.Env, step: int, wall_time: float, obs: np.ndarray, model: dict[str, Any]) -> Path:  # fmt: skip
     """The last evaluation and checkpoint, the model file; everything closed. Returns the model's path."""
-    evaluations(step, wall_time)
+    evaluations(step, wall_time, final=True)
     checkpointer.save(step, wall_time, env, obs)
     save_atomic(model, files.model)
     _write_atomic(files.done, json.dumps({"steps": int(step), "total_timesteps": int(files.total_timesteps)}))

@@ -38,12 +38,45 @@ def collection_seed(run_seed: int) -> int:
     return 1_000_000 + int(run_seed)
 
 
-def make_config(config_type: type, algo: str, settings: dict[str, Any]) -> Any:
-    """``config_type(**settings)``, with a one-line error for settings the algorithm lacks."""
-    unknown = set(settings) - {f.name for f in dataclasses.fields(config_type)}
+# Counts that may be 0 (a seed, no warm-up, the default roll-in, torch's own thread count, no
+# snapshot phase); every other integer setting is a positive count.
+MAY_BE_ZERO = {"seed", "learning_starts", "jsrl_horizon", "threads", "phase_steps"}
+
+
+def checked_settings(config_type: type, algo: str, settings: dict[str, Any]) -> dict[str, Any]:
+    """``settings`` checked against the fields of ``config_type``: unknown names, values of the
+    wrong type and counts out of range are one-line errors, so a sweep refuses them before it
+    starts rather than in each run. Integral floats become ints (``1e5`` in a TOML file, or a
+    JSON value on the command line, is 100000 steps)."""
+    fields = {f.name: f for f in dataclasses.fields(config_type)}
+    unknown = set(settings) - set(fields)
     if unknown:
         raise ValueError(f"{algo} has no setting {', '.join(sorted(unknown))}")
-    return config_type(**settings)
+    checked = dict(settings)
+    for name, value in settings.items():
+        kind = str(fields[name].type)
+        if kind == "int":
+            if isinstance(value, float) and value.is_integer():
+                value = checked[name] = int(value)
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise ValueError(f"{name} must be an integer, got {value!r}")
+            if value < (0 if name in MAY_BE_ZERO else 1):
+                raise ValueError(f"{name} must be {'at least 0' if name in MAY_BE_ZERO else 'a positive integer'}, got {value}")
+        elif kind == "float" and (not isinstance(value, (int, float)) or isinstance(value, bool)):
+            raise ValueError(f"{name} must be a number, got {value!r}")
+        elif kind == "bool" and not isinstance(value, bool):
+            raise ValueError(f"{name} must be true or false, got {value!r}")
+        elif kind == "str" and not isinstance(value, str):
+            raise ValueError(f"{name} must be a string, got {value!r}")
+        elif kind.startswith("dict") and not isinstance(value, dict):
+            raise ValueError(f"{name} must be a table of keyword arguments, got {value!r}")
+    return checked
+
+
+def make_config(config_type: type, algo: str, settings: dict[str, Any]) -> Any:
+    """``config_type(**settings)``, with a one-line error for a setting the algorithm lacks or
+    a value it cannot take (see :func:`checked_settings`)."""
+    return config_type(**checked_settings(config_type, algo, settings))
 
 
 def run_name(env_id: str, algo: str, method: str, seed: int) -> str:

@@ -29,6 +29,7 @@ import contextlib
 import csv
 import json
 import math
+import re
 import warnings
 import time
 from collections import Counter, defaultdict
@@ -429,7 +430,7 @@ def build_scores(runs: list[Run], references: dict[str, dict[str, Any]], algo: s
 # Names of the paper's aggregate curves (paper_aggregate_curves.json) for ours.
 PAPER_NAMES = {"td3": {"baseline": "TD3", "srl": "SnapshotRL+TD3", "s3rl": "S3RL+TD3"},
                "sac": {"baseline": "SAC", "srl": "SnapshotRL+SAC", "s3rl": "S3RL+SAC"},
-               "ppo": {"baseline": "PPO", "srl": "SnapshotRL+PPO", "s3rl": "S3RL+PPO"}}  # fmt: skip
+               "ppo": {"baseline": "PPO(fix)", "srl": "SnapshotRL+PPO", "s3rl": "S3RL+PPO"}}  # fmt: skip
 
 
 def paper_curves() -> dict[str, Any]:
@@ -634,7 +635,11 @@ def _difference_ci(x: np.ndarray, y: np.ndarray, reps: int = 2000, seed: int = 0
 
 def _variant_order(variants: Iterable[str]) -> list[str]:
     rank = {m: i for i, m in enumerate(METHODS)}
-    return sorted(variants, key=lambda v: (rank.get(v.split(" ")[0], len(rank)), v))
+
+    def numbers_as_numbers(variant: str) -> list[tuple[int, Any]]:  # "s3rl [K2]" before "s3rl [K10]"
+        return [(1, float(part)) if i % 2 else (0, part) for i, part in enumerate(re.split(r"(\d+(?:\.\d+)?)", variant))]
+
+    return sorted(variants, key=lambda v: (rank.get(v.split(" ")[0], len(rank)), numbers_as_numbers(v)))
 
 
 def write_report(roots: Sequence[str | Path], out: str | Path, *, baseline: str = "baseline", reps: int = 2000,
@@ -649,6 +654,9 @@ def write_report(roots: Sequence[str | Path], out: str | Path, *, baseline: str 
     runs = find_runs(roots)
     if not runs:
         raise ValueError(f"no runs (config.json + evaluations.csv) under {', '.join(map(str, roots))}")
+    variants = sorted({r.variant for r in runs})
+    if baseline != "baseline" and baseline not in variants:  # asked for by name: a typo, most likely
+        raise ValueError(f"no {baseline!r} runs to compare with; the variants here: {', '.join(variants)}")
     out.mkdir(parents=True, exist_ok=True)
     references = reference_scores({r.env_id for r in runs}, references_path or out / "reference_scores.json")
     unfinished = [r for r in runs if not r.finished]

@@ -38,6 +38,7 @@ algorithm's config can be given (``clusters``, ``truncate``, ``phase_steps``,
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import itertools
 import json
 import os
@@ -55,7 +56,7 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from .errors import MissingDependencyError
-from .experiment import ALGORITHMS, algorithm, run_name
+from .experiment import ALGORITHMS, algorithm, checked_settings, run_name
 from .wrappers import METHODS, method_settings
 
 __all__ = ["Cell", "load_sweep", "grid", "preflight", "run_sweep"]
@@ -190,7 +191,8 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
         if algo not in ALGORITHMS:
             raise ValueError(f"unknown algo {algo!r}; choose among {', '.join(ALGORITHMS)}")
     if "env_id" not in spec:
-        raise ValueError("a sweep needs env = [...] (env ids)")
+        near = [k for k in spec if difflib.get_close_matches(k, ["env", "env_id"], n=1)]
+        raise ValueError("a sweep needs env = [...] (env ids)" + (f"; {near[0]!r} is not a setting" if near else ""))
     spec.setdefault("method", "s3rl")
     spec.setdefault("seed", 1)
     teacher_given = "teacher" in spec
@@ -211,8 +213,11 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
         defaults = defaults_of(algo)
         unknown = sorted(set(axes) - set(defaults) - set(SWEEP_KEYS))
         if unknown:
-            raise ValueError(f"{algo} has no setting {', '.join(unknown)} (a typo? its settings: "
-                             f"`snapshotrl train --help`, or the fields of {config_type.__name__})")  # fmt: skip
+            known = sorted(set(defaults) | set(SWEEP_KEYS) | set(ALIASES))
+            close = difflib.get_close_matches(unknown[0], known, n=1)
+            raise ValueError(f"{algo} has no setting {', '.join(unknown)}"
+                             + (f" (did you mean {close[0]}?)" if close else "")
+                             + f"; its settings (the fields of {config_type.__name__}): {', '.join(known)}")  # fmt: skip
         for values in itertools.product(*(axes[k] for k in order)):
             chosen = dict(zip(order, values))
             unused = METHOD_PARAMETERS - _uses(chosen["method"])
@@ -226,6 +231,7 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
                 chosen[key] = defaults[key]
             chosen.setdefault("threads", 1)  # one torch thread per run: Ray gives each run a core
             chosen.setdefault("progress", False)
+            chosen = checked_settings(config_type, algo, chosen)  # bad values fail here, not in each run
             # Settings off their defaults name the variant (so K=6 of a K sweep *is* the
             # default s3rl run, done once).
             cell = Cell(algo, chosen, teacher, snapshots, variant_tag(algo, chosen, teacher, snapshots))
@@ -366,6 +372,11 @@ def preflight(cell: Cell, checked: dict[tuple[str, str], str | None] | None = No
         except gym.error.Error as error:
             checked[("env", env_id)] = f"no env {env_id!r}: {error}"
     problem = checked[("env", env_id)]
+    horizon = cell.settings.get("jsrl_horizon", 0)
+    if problem is None and "jsrl_horizon" in _uses(cell.settings["method"]) and horizon:
+        limit = gym.spec(env_id).max_episode_steps
+        if limit and horizon >= limit:
+            problem = f"jsrl_horizon {horizon} leaves the student no steps of {env_id}'s {limit}-step episodes"
     if problem is None and cell.teacher is not None and not str(cell.teacher).startswith("hf://"):
         key = (str(cell.teacher), env_id)
         if key not in checked:

@@ -233,3 +233,15 @@ def test_runs_that_differ_only_in_their_dataset_are_two_variants(tmp_path):
     write_run(tmp_path, "Hopper-v4", "s3rl", 1, curve)
     write_run(tmp_path, "Hopper-v4", "s3rl", 1, curve, tag="snapshots-mine", sources={"snapshots": "data/mine.npz"})
     assert sorted(r.variant for r in report.find_runs([tmp_path])) == ["s3rl", "s3rl [snapshots-mine]"]
+
+
+def test_a_baseline_asked_for_by_name_must_be_there(tmp_path, capsys):
+    write_run(tmp_path / "runs", "Hopper-v4", "s3rl", 1, np.linspace(0, 0.5, len(STEPS)))
+    argv = ["report", str(tmp_path / "runs"), "--out", str(tmp_path / "r"), "--baseline", "basline"]
+    assert main(argv) == 2
+    assert "no 'basline' runs to compare with; the variants here: s3rl" in capsys.readouterr().err
+
+
+def test_variants_sort_by_method_then_by_number():
+    variants = ["s3rl [K10]", "jsrl", "s3rl [K2]", "s3rl", "baseline"]
+    assert report._variant_order(variants) == ["baseline", "s3rl", "s3rl [K2]", "s3rl [K10]", "jsrl"]

@@ -33,7 +33,13 @@ def test_the_grid_has_each_run_once_and_names_its_variants():
     ({"method": "s3rl"}, "env"),
     ({"env": "Hopper-v4", "method": "s4rl"}, "unknown method"),
     ({"env": "Hopper-v4", "algo": "dqn"}, "unknown algo"),
-    ({"env": "Hopper-v4", "learning_rat": 1e-3}, "learning_rat"),
+    ({"env": "Hopper-v4", "learning_rat": 1e-3}, r"no setting learning_rat \(did you mean learning_rate\?\); its settings"),
+    ({"envs": ["Hopper-v4"]}, "needs env .*'envs' is not a setting"),
+    ({"env": "Hopper-v4", "clusters": "4"}, "clusters must be an integer, got '4'"),
+    ({"env": "Hopper-v4", "clusters": [2, 0]}, "clusters must be a positive integer, got 0"),
+    ({"env": "Hopper-v4", "eval_every": 2.5}, "eval_every must be an integer"),
+    ({"env": "Hopper-v4", "learning_rate": "fast"}, "learning_rate must be a number"),
+    ({"env": "Hopper-v4", "progress": "yes"}, "progress must be true or false"),
     ({"env": "Hopper-v4", "seed": []}, "empty"),
 ])  # fmt: skip
 def test_bad_sweeps_fail_before_anything_runs(spec, message):
@@ -211,3 +217,12 @@ def test_a_dataset_needs_no_built_in_teacher(tmp_path):
     assert "no built-in teacher for Pendulum-v1" in preflight(asked)
     (jsrl,) = grid({"env": "Pendulum-v1", "method": "jsrl", "snapshots": str(dataset)})
     assert jsrl.teacher == "builtin" and "no built-in teacher" in preflight(jsrl)  # jsrl's teacher plays
+
+
+def test_values_are_checked_before_anything_runs():
+    (cell,) = grid({"env": "Hopper-v4", "phase_steps": 5e4, "total_timesteps": 3e5})  # TOML floats, whole numbers
+    assert cell.tag == "phase50000" and cell.settings["total_timesteps"] == 300_000
+    assert isinstance(cell.settings["total_timesteps"], int)
+    (too_long,) = grid({"env": "Hopper-v4", "method": "jsrl", "jsrl_horizon": 1000})
+    assert "leaves the student no steps of Hopper-v4's 1000-step episodes" in preflight(too_long)
+    assert preflight(grid({"env": "Hopper-v4", "method": "jsrl", "jsrl_horizon": 999})[0]) is None

@@ -80,7 +80,8 @@ def make_config(config_type: type, algo: str, settings: dict[str, Any]) -> Any:
 
 
 def run_name(env_id: str, algo: str, method: str, seed: int) -> str:
-    return f"{env_id}__{algo}__{method}__seed{seed}"
+    """A run's directory name; a namespaced env id (``phys2d/Pendulum-v0``) stays one folder."""
+    return f"{env_id.replace('/', '-')}__{algo}__{method}__seed{seed}"
 
 
 def prepare_snapshots(config: Any, teacher: str | None, snapshots: str | None, run_dir: Path,

@@ -883,6 +883,11 @@ def _paper_comparison(scores: Scores, variants: Sequence[str], baseline: str) ->
     step = int(scores.steps[-1])
     at = int(np.argmin(np.abs(steps - step)))
     envs = scores.envs(*variants)
+    spacing = float(np.median(np.diff(steps)))
+    if at == 0 or abs(steps[at] - step) > spacing / 2:  # runs far shorter (or longer) than the paper's
+        return ["### Next to the paper", "",
+                f"Not compared: the paper's curves are digitised every {spacing:,.0f} steps from "
+                f"{int(steps[0]):,} to {int(steps[-1]):,}, and these runs end at {step:,}.", ""]  # fmt: skip
     md = ["### Next to the paper", "",
           f"Mean normalised score at step {step:,}: ours is the final score (the evaluations of the last 10% of the "
           f"steps) over {', '.join(envs)}; the paper's is its aggregate over six envs "

@@ -245,3 +245,15 @@ def test_a_baseline_asked_for_by_name_must_be_there(tmp_path, capsys):
 def test_variants_sort_by_method_then_by_number():
     variants = ["s3rl [K10]", "jsrl", "s3rl [K2]", "s3rl", "baseline"]
     assert report._variant_order(variants) == ["baseline", "s3rl", "s3rl [K2]", "s3rl [K10]", "jsrl"]
+
+
+def test_short_runs_are_not_set_next_to_the_paper_at_step_zero(tmp_path):
+    root = tmp_path / "runs"
+    for method in ("baseline", "s3rl"):
+        write_run(root, "Hopper-v4", method, 1, np.linspace(0, 0.3, 5), total=20_000)
+        (root / f"Hopper-v4__td3__{method}__seed1" / "done.json").write_text('{"steps": 20000, "total_timesteps": 20000}')
+    refs = tmp_path / "refs.json"
+    refs.write_text(json.dumps(REFERENCES))
+    assert main(["report", str(root), "--out", str(tmp_path / "r"), "--reps", "50", "--references", str(refs)]) == 0
+    text = (tmp_path / "r" / "report.md").read_text()
+    assert "Not compared: the paper's curves are digitised every" in text and "these runs end at 20,000" in text

@@ -232,6 +232,8 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
             chosen.setdefault("threads", 1)  # one torch thread per run: Ray gives each run a core
             chosen.setdefault("progress", False)
             chosen = checked_settings(config_type, algo, chosen)  # bad values fail here, not in each run
+            if chosen.get("jsrl_horizon") and chosen["jsrl_horizon"] == _default_horizon(chosen["env_id"], chosen.get("env_kwargs")):
+                chosen["jsrl_horizon"] = 0  # the default spelt out is the default run, done once
             # Settings off their defaults name the variant (so K=6 of a K sweep *is* the
             # default s3rl run, done once).
             cell = Cell(algo, chosen, teacher, snapshots, variant_tag(algo, chosen, teacher, snapshots))
@@ -239,6 +241,17 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
                 seen.add(cell.key())
                 cells.append(cell)
     return _unique_names(cells)
+
+
+def _default_horizon(env_id: str, env_kwargs: dict[str, Any] | None = None) -> int | None:
+    """JumpStart's default roll-in on ``env_id``: half its time limit (None if it has none)."""
+    import gymnasium as gym
+
+    try:
+        limit = (env_kwargs or {}).get("max_episode_steps") or gym.spec(env_id).max_episode_steps
+    except gym.error.Error:  # an unknown env: preflight says so
+        return None
+    return max(limit // 2, 1) if limit else None
 
 
 def _unique_names(cells: list[Cell]) -> list[Cell]:
@@ -374,7 +387,7 @@ def preflight(cell: Cell, checked: dict[tuple[str, str], str | None] | None = No
     problem = checked[("env", env_id)]
     horizon = cell.settings.get("jsrl_horizon", 0)
     if problem is None and "jsrl_horizon" in _uses(cell.settings["method"]) and horizon:
-        limit = gym.spec(env_id).max_episode_steps
+        limit = cell.settings.get("env_kwargs", {}).get("max_episode_steps") or gym.spec(env_id).max_episode_steps
         if limit and horizon >= limit:
             problem = f"jsrl_horizon {horizon} leaves the student no steps of {env_id}'s {limit}-step episodes"
     if problem is None and cell.teacher is not None and not str(cell.teacher).startswith("hf://"):

@@ -226,3 +226,5 @@ def test_values_are_checked_before_anything_runs():
     (too_long,) = grid({"env": "Hopper-v4", "method": "jsrl", "jsrl_horizon": 1000})
     assert "leaves the student no steps of Hopper-v4's 1000-step episodes" in preflight(too_long)
     assert preflight(grid({"env": "Hopper-v4", "method": "jsrl", "jsrl_horizon": 999})[0]) is None
+    cells = grid({"env": "Hopper-v4", "method": "jsrl", "jsrl_horizon": [0, 500, 200]})  # 500: Hopper's default
+    assert [c.name for c in cells] == ["Hopper-v4__td3__jsrl__seed1", "Hopper-v4__td3__jsrl__seed1__h200"]

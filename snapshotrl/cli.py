@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import warnings
@@ -364,8 +365,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"snapshotrl: error: {error}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # `snapshotrl sweep --dry-run | head`: the reader left, which is fine
+        try:
+            sys.stdout.flush()
+        except BrokenPipeError:  # it is stdout's reader that left (any other pipe is an error)
+            pass
+        else:
+            raise
         # Python would complain again when it flushes stdout at exit; point it at devnull.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141  # what a shell reports for a command killed by SIGPIPE
     except Exception as error:  # gymnasium's unknown-env errors and the like: one line, no trace
         if type(error).__module__.startswith("gymnasium"):

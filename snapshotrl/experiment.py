@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import numbers
 from pathlib import Path
 from typing import Any
 
@@ -56,14 +57,17 @@ def checked_settings(config_type: type, algo: str, settings: dict[str, Any]) -> 
     for name, value in settings.items():
         kind = str(fields[name].type)
         if kind == "int":
-            if isinstance(value, float) and value.is_integer():
-                value = checked[name] = int(value)
+            if isinstance(value, numbers.Real) and not isinstance(value, bool) and float(value).is_integer():
+                value = checked[name] = int(value)  # 3e5, or a numpy integer
             if not isinstance(value, int) or isinstance(value, bool):
                 raise ValueError(f"{name} must be an integer, got {value!r}")
             if value < (0 if name in MAY_BE_ZERO else 1):
                 raise ValueError(f"{name} must be {'at least 0' if name in MAY_BE_ZERO else 'a positive integer'}, got {value}")
-        elif kind == "float" and (not isinstance(value, (int, float)) or isinstance(value, bool)):
-            raise ValueError(f"{name} must be a number, got {value!r}")
+        elif kind == "float":
+            if not isinstance(value, numbers.Real) or isinstance(value, bool):
+                raise ValueError(f"{name} must be a number, got {value!r}")
+            if not isinstance(value, (int, float)):
+                checked[name] = float(value)  # a numpy float: plain, for config.json
         elif kind == "bool" and not isinstance(value, bool):
             raise ValueError(f"{name} must be true or false, got {value!r}")
         elif kind == "str" and not isinstance(value, str):
@@ -118,6 +122,9 @@ def write_sources(run_dir: Path, env_id: str, teacher: str | None, snapshots: st
     import json
 
     record: dict[str, Any] = {"requested_teacher": teacher, "teacher": teacher, "snapshots": snapshots}
+    for key, value in (("requested_teacher_file", teacher), ("snapshots_file", snapshots)):
+        if value is not None and Path(value).is_file():  # relative paths mean other files elsewhere
+            record[key] = str(Path(value).resolve())
     if dataset is not None:
         collection = dataset.metadata.get("collection", {})
         record["teacher"] = collection.get("teacher", teacher)
@@ -159,7 +166,10 @@ def run(algo: str, settings: dict[str, Any], *, teacher: str | None = None, snap
         raise FileExistsError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
     uses_teacher = method is not None and (method.get("jump_start") or method.get("snapshots"))
     kept = _read_sources(run_dir)
-    if uses_teacher and resume and kept.get("requested_teacher", teacher) != teacher:
+    # A dataset (given now, or when the run started) stands in for the teacher: then the
+    # teacher is not what the run learns from, and a resume need not repeat it.
+    from_dataset = snapshots is not None or kept.get("snapshots") is not None
+    if uses_teacher and resume and not from_dataset and kept.get("requested_teacher", teacher) != teacher:
         raise ValueError(f"{run_dir} was started with teacher {kept['requested_teacher']!r}, not {teacher!r}: "
                          "resume it with that one")  # fmt: skip
     dataset = prepare_snapshots(config, teacher, snapshots, run_dir)
@@ -175,7 +185,7 @@ def run(algo: str, settings: dict[str, Any], *, teacher: str | None = None, snap
         from .algos.common import make_train_env
 
         make_train_env(config, None, policy).close()  # bad jsrl settings fail here, before the run's files exist
-    if method is not None and (dataset is not None or policy is not None):
-        write_sources(run_dir, config.env_id, teacher, snapshots, dataset)
+    if method is not None and (dataset is not None or policy is not None) and not (resume and kept):
+        write_sources(run_dir, config.env_id, teacher, snapshots, dataset)  # a resume keeps what the run started from
     train(config, dataset, resume=resume, teacher=policy)
     return run_dir

@@ -744,8 +744,8 @@ def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, base
     longer = sorted({int(r.steps[-1]) for rs in scores.runs.values() for e in rs.values() for r in e} - {int(scores.steps[-1])})
     if longer:
         md += [f"Runs longer than {int(scores.steps[-1]):,} steps ({', '.join(f'{s:,}' for s in longer)}) are cut to "
-               f"{int(scores.steps[-1]):,}, the shortest, so that all are compared on the same steps; report them "
-               "apart for their whole length.", ""]  # fmt: skip
+               f"{int(scores.steps[-1]):,}, the last step all runs were evaluated at, so that all are compared on "
+               "the same steps; report them apart for their whole length.", ""]  # fmt: skip
     if scores.too_short:
         longest = max(int(r.steps[-1]) for rs in scores.runs.values() for e in rs.values() for r in e)
         md += [f"**Shorter than half the longest run ({longest:,} steps), left out ({len(scores.too_short)}):** "
@@ -884,7 +884,7 @@ def _paper_comparison(scores: Scores, variants: Sequence[str], baseline: str) ->
     at = int(np.argmin(np.abs(steps - step)))
     envs = scores.envs(*variants)
     spacing = float(np.median(np.diff(steps)))
-    if at == 0 or abs(steps[at] - step) > spacing / 2:  # runs far shorter (or longer) than the paper's
+    if at == 0 or step > steps[-1] + 1.5 * spacing:  # far shorter or longer than the curves (1M steps is in)
         return ["### Next to the paper", "",
                 f"Not compared: the paper's curves are digitised every {spacing:,.0f} steps from "
                 f"{int(steps[0]):,} to {int(steps[-1]):,}, and these runs end at {step:,}.", ""]  # fmt: skip

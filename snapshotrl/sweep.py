@@ -163,6 +163,9 @@ def variant_tag(algo: str, settings: dict[str, Any], teacher: str | None = None,
     """
     defaults = defaults_of(algo)
     unused = METHOD_PARAMETERS - _uses(settings.get("method", defaults["method"]))
+    if settings.get("jsrl_horizon") and "jsrl_horizon" not in unused and "env_id" in settings:
+        if settings["jsrl_horizon"] == _default_horizon(settings["env_id"], settings.get("env_kwargs")):
+            unused = unused | {"jsrl_horizon"}  # the default roll-in spelt out (train --jsrl-horizon 500)
     parts = [f"{TAG_NAMES.get(k, k)}{_slug(v)}" for k, v in sorted(settings.items())
              if k in defaults and k not in UNTAGGED and k not in unused and v != defaults[k]]  # fmt: skip
     if "teacher" not in unused and teacher not in (None, "builtin"):
@@ -326,21 +329,25 @@ def conflicts(cell: Cell, out: str | os.PathLike) -> list[str]:
     except (OSError, ValueError):
         sources = None
     if sources is not None:
-        teacher_used = "teacher" in _uses(cell.settings["method"]) and cell.snapshots is None  # a dataset is used instead
+        # A dataset, now or when the run started, stands in for the teacher (as in experiment.run).
+        from_dataset = cell.snapshots is not None or sources.get("snapshots") is not None
+        teacher_used = "teacher" in _uses(cell.settings["method"]) and not from_dataset
         requested = sources.get("requested_teacher", sources.get("teacher"))  # older runs have only "teacher"
-        if teacher_used and not _same_source(requested, cell.teacher):
+        if teacher_used and not _same_source(requested, cell.teacher, sources.get("requested_teacher_file")):
             differ.append("teacher")
-        if not _same_source(sources.get("snapshots"), cell.snapshots):
+        if not _same_source(sources.get("snapshots"), cell.snapshots, sources.get("snapshots_file")):
             differ.append("snapshots")
     return sorted(differ)
 
 
-def _same_source(recorded: str | None, requested: str | None) -> bool:
-    """The same teacher or dataset: the same text, or paths to the same file."""
+def _same_source(recorded: str | None, requested: str | None, recorded_file: str | None = None) -> bool:
+    """The same teacher or dataset: the same text, or paths to the same file. ``recorded_file``
+    is the absolute path the run resolved it to (sources.json), since a relative path means
+    another file from another working directory."""
     if recorded == requested or recorded is None or requested is None:
         return recorded == requested
     try:
-        return Path(recorded).resolve() == Path(requested).resolve()
+        return Path(recorded_file or recorded).resolve() == Path(requested).resolve()
     except (OSError, ValueError):
         return False
 

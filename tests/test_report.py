@@ -257,3 +257,10 @@ def test_short_runs_are_not_set_next_to_the_paper_at_step_zero(tmp_path):
     assert main(["report", str(root), "--out", str(tmp_path / "r"), "--reps", "50", "--references", str(refs)]) == 0
     text = (tmp_path / "r" / "report.md").read_text()
     assert "Not compared: the paper's curves are digitised every" in text and "these runs end at 20,000" in text
+
+
+def test_runs_of_the_papers_length_are_set_next_to_it():
+    steps = np.arange(0, 1_000_001, 5_000)
+    scores = report.Scores("td3", steps, {"s3rl": {"Hopper-v4": np.full((2, len(steps)), 0.5)}}, {}, {})
+    text = "\n".join(report._paper_comparison(scores, ["s3rl"], "baseline"))
+    assert "digitised at 948,100 steps" in text and "| s3rl | 0.50 |" in text

@@ -5,10 +5,11 @@ from __future__ import annotations
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from snapshotrl.cli import main
-from snapshotrl.sweep import Cell, conflicts, grid, load_sweep, preflight, run_cell, run_sweep, status
+from snapshotrl.sweep import Cell, conflicts, grid, load_sweep, preflight, run_cell, run_sweep, status, variant_tag
 
 TINY = {"total_timesteps": 600, "learning_starts": 200, "eval_every": 300, "checkpoint_every": 300,
         "batch_size": 32, "phase_steps": 300, "truncate": 20, "eval_episodes": 1}  # fmt: skip
@@ -228,3 +229,24 @@ def test_values_are_checked_before_anything_runs():
     assert preflight(grid({"env": "Hopper-v4", "method": "jsrl", "jsrl_horizon": 999})[0]) is None
     cells = grid({"env": "Hopper-v4", "method": "jsrl", "jsrl_horizon": [0, 500, 200]})  # 500: Hopper's default
     assert [c.name for c in cells] == ["Hopper-v4__td3__jsrl__seed1", "Hopper-v4__td3__jsrl__seed1__h200"]
+    # and so is a run on disk made with `train --jsrl-horizon 500`, for the report
+    assert variant_tag("td3", {"env_id": "Hopper-v4", "method": "jsrl", "jsrl_horizon": 500}) == ""
+
+
+def test_a_run_started_from_a_dataset_resumes_whatever_teacher_is_named(tmp_path):
+    """Runs an older sweep made with a dataset recorded the built-in teacher as well; the
+    dataset is what they learn from, so neither the sweep nor the resume asks for it."""
+    dataset = tmp_path / "snapshots.npz"
+    import snapshotrl
+
+    snapshotrl.collect("Hopper-v4", lambda o: np.zeros(3), episodes=1, every=5, value_fn=lambda o: 0.0).save(dataset)
+    (cell,) = grid({"env": "Hopper-v4", "method": "srl", "snapshots": str(dataset), **TINY, "total_timesteps": 300})
+    assert run_cell(cell, str(tmp_path / "runs"))["status"] == "done"
+    sources_path = tmp_path / "runs" / cell.name / "sources.json"
+    sources = json.loads(sources_path.read_text())
+    assert sources["snapshots_file"] == str(dataset.resolve())
+    sources_path.write_text(json.dumps({**sources, "requested_teacher": "builtin"}))  # as an older sweep wrote
+    (longer,) = grid({"env": "Hopper-v4", "method": "srl", "snapshots": str(dataset), **TINY})
+    assert status(longer, tmp_path / "runs") == "started"
+    assert run_cell(longer, str(tmp_path / "runs"))["status"] == "done"
+    assert json.loads(sources_path.read_text())["requested_teacher"] == "builtin"  # a resume keeps the record

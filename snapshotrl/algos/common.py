@@ -561,7 +561,9 @@ class Evaluations:
 
     def __call__(self, step: int, wall_time: float, final: bool = False) -> None:
         """Evaluate at multiples of ``eval_every``, and at the run's end (``final``) whatever
-        its length, so that a run shorter than ``eval_every`` is still scored."""
+        its length, so that a run shorter than ``eval_every`` is still scored. A run extended
+        later keeps that evaluation at its old end (off the grid, if the end was); the report
+        compares runs on the steps they all share."""
         if (step % self.config.eval_every and not final) or step in self.done:
             return
         # The seeds depend on the step only, so a resumed run evaluates exactly as a whole one.

@@ -334,6 +334,18 @@ def _inspect(path: str) -> None:
         print(f"  values: {np.min(ds.values):.3g} .. {np.max(ds.values):.3g}")
 
 
+def _stdout_reader_left() -> bool:
+    """Whether stdout is a pipe whose reading end is closed (poll reports an error on it)."""
+    import select
+
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(event & (select.POLLERR | select.POLLHUP) for _, event in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll() here, or stdout is not a file
+        return True
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command is None:
@@ -365,11 +377,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"snapshotrl: error: {error}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # `snapshotrl sweep --dry-run | head`: the reader left, which is fine
-        try:
-            sys.stdout.flush()
-        except BrokenPipeError:  # it is stdout's reader that left (any other pipe is an error)
-            pass
-        else:
+        if not _stdout_reader_left():  # another pipe broke: that is an error
             raise
         # Python would complain again when it flushes stdout at exit; point it at devnull.
         with contextlib.suppress(OSError, ValueError):

@@ -81,3 +81,15 @@ def test_a_reader_that_leaves_early_is_not_an_error(tmp_path):
     process.stdout.close()
     err = process.stderr.read().decode()
     assert process.wait(timeout=120) == 141 and "Traceback" not in err and "BrokenPipe" not in err
+
+
+def test_a_broken_pipe_that_is_not_stdout_is_an_error(monkeypatch):
+    from snapshotrl import cli
+
+    def broken(args):
+        raise BrokenPipeError("a worker's pipe")
+
+    monkeypatch.setattr(cli, "_sweep", broken)
+    monkeypatch.setattr(cli, "_stdout_reader_left", lambda: False)
+    with pytest.raises(BrokenPipeError):
+        main(["sweep", "--env", "Hopper-v4", "--dry-run"])

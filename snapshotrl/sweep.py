@@ -251,10 +251,17 @@ def _default_horizon(env_id: str, env_kwargs: dict[str, Any] | None = None) -> i
     import gymnasium as gym
 
     try:
-        limit = (env_kwargs or {}).get("max_episode_steps") or gym.spec(env_id).max_episode_steps
+        limit = _time_limit(env_id, env_kwargs)
     except gym.error.Error:  # an unknown env: preflight says so
         return None
     return max(limit // 2, 1) if limit else None
+
+
+def _time_limit(env_id: str, env_kwargs: dict[str, Any] | None) -> int | None:
+    """The episode length the run's env will have: env_kwargs' max_episode_steps, or the spec's."""
+    import gymnasium as gym
+
+    return (env_kwargs or {}).get("max_episode_steps") or gym.spec(env_id).max_episode_steps
 
 
 def _unique_names(cells: list[Cell]) -> list[Cell]:
@@ -394,7 +401,7 @@ def preflight(cell: Cell, checked: dict[tuple[str, str], str | None] | None = No
     problem = checked[("env", env_id)]
     horizon = cell.settings.get("jsrl_horizon", 0)
     if problem is None and "jsrl_horizon" in _uses(cell.settings["method"]) and horizon:
-        limit = cell.settings.get("env_kwargs", {}).get("max_episode_steps") or gym.spec(env_id).max_episode_steps
+        limit = _time_limit(env_id, cell.settings.get("env_kwargs"))
         if limit and horizon >= limit:
             problem = f"jsrl_horizon {horizon} leaves the student no steps of {env_id}'s {limit}-step episodes"
     if problem is None and cell.teacher is not None and not str(cell.teacher).startswith("hf://"):

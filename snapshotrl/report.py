@@ -481,6 +481,16 @@ def _phase(scores: Scores, variants: Sequence[str]) -> int:
     return 0
 
 
+def legend_panels(labels: Sequence[Sequence[str]]) -> list[int]:
+    """The panels that need a legend: the first, and any whose curves are not the first's (jsrl
+    or the ablation on Hopper only, say, or another number of seeds), so that no curve goes unnamed.
+
+    >>> legend_panels([["baseline", "s3rl"], ["baseline", "s3rl"], ["baseline", "s3rl", "jsrl"]])
+    [0, 2]
+    """
+    return [i for i, panel in enumerate(labels) if i == 0 or list(panel) != list(labels[0])]
+
+
 def plot_env_curves(scores: Scores, variants: Sequence[str], references: dict[str, Any], out: Path) -> Path:
     """One panel per env: returns (mean over seeds, 95% bootstrap band), the phase shaded."""
     plt = _pyplot()
@@ -504,7 +514,9 @@ def plot_env_curves(scores: Scores, variants: Sequence[str], references: dict[st
         ax.set_xlabel("the student's environment steps (thousands)")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("evaluation return")
-    axes[0][0].legend(loc="upper left", fontsize=7)
+    labels = [ax.get_legend_handles_labels()[1] for ax in axes[0]]
+    for index in legend_panels(labels):
+        axes[0][index].legend(loc="upper left", fontsize=7)
     fig.suptitle(f"{scores.algo.upper()}: learning curves\nmean over seeds, 95% bootstrap CI; running mean "
                  f"over {SMOOTH} evaluations", fontsize=9)  # fmt: skip
     fig.tight_layout()

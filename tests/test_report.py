@@ -264,3 +264,24 @@ def test_runs_of_the_papers_length_are_set_next_to_it():
     scores = report.Scores("td3", steps, {"s3rl": {"Hopper-v4": np.full((2, len(steps)), 0.5)}}, {}, {})
     text = "\n".join(report._paper_comparison(scores, ["s3rl"], "baseline"))
     assert "digitised at 948,100 steps" in text and "| s3rl | 0.50 |" in text
+
+
+def test_every_curve_of_the_learning_curves_is_named_in_a_legend(tmp_path, monkeypatch):
+    # jsrl ran on one env only, and not the one that sorts first: a legend on the first panel
+    # alone left it unnamed (the reproduction's jsrl on Hopper, after HalfCheetah).
+    import matplotlib.figure
+
+    for env, methods in (("Hopper-v4", ("baseline", "s3rl")), ("Walker2d-v4", ("baseline", "s3rl", "jsrl"))):
+        for method in methods:
+            for seed in (1, 2):
+                write_run(tmp_path, env, method, seed, np.minimum(STEPS / 100_000, 1.0))
+    scores = report.build_scores(report.find_runs([tmp_path]), REFERENCES, "td3")
+    shown = []
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda fig, *a, **k: shown.append(fig))
+    report.plot_env_curves(scores, ["baseline", "s3rl", "jsrl"], REFERENCES, tmp_path / "curves.png")
+    (fig,) = shown
+    first = fig.axes[0].get_legend()
+    for ax in fig.axes:
+        curves = {line.get_label() for line in ax.get_lines() if "seeds" in line.get_label()}
+        legend = ax.get_legend() or first
+        assert curves and curves <= {t.get_text() for t in legend.get_texts()}, ax.get_title()

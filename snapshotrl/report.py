@@ -852,10 +852,17 @@ def _algo_section(scores: Scores, references: dict[str, Any], out: Path, *, base
                 verdict = "higher" if low > 0 else "lower" if high < 0 else "not clearly different (the CI spans 0)"
             reached = []
             for fraction, what in ((1.0, "final score"), (0.5, "half of it")):
-                r = sample_efficiency_ratio(scores.steps, scores.curves[baseline][env].mean(0),
-                                            scores.curves[variant][env].mean(0), fraction)  # fmt: skip
+                b_env, m_env = scores.curves[baseline][env], scores.curves[variant][env]
+                r = sample_efficiency_ratio(scores.steps, b_env.mean(0), m_env.mean(0), fraction)
+                if min(len(b_env), len(m_env)) < 2:
+                    interval = None
+                elif envs == [env]:  # the aggregate above is this env, on all its seeds: same interval
+                    interval = ratios[fraction][1]
+                else:
+                    interval = bootstrap_ratio(scores.steps, b_env[:, None], m_env[:, None], fraction, reps=reps)
                 steps = "not within the run" if r["bound"] == "<" else f"{r['method_steps'] / 1000:.0f}k steps"
-                reached.append(f"{what} {_ratio_text(r)} as fast ({steps} vs {r['baseline_steps'] / 1000:.0f}k)")
+                reached.append(f"{what} {_ratio_text(r, interval)} as fast ({steps} vs "
+                               f"{r['baseline_steps'] / 1000:.0f}k)")  # fmt: skip
             observations.append(f"- {env}, {variant}: final normalised score {xb.mean():.2f} vs {yb.mean():.2f} for "
                                 f"{baseline}: {d:+.2f} [{low:+.2f}, {high:+.2f}], {verdict}; reaches {baseline}'s "
                                 f"{reached[0]}, {reached[1]} ({len(xb)} vs {len(yb)} seeds).")  # fmt: skip

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -166,6 +167,12 @@ def test_a_report_from_fixture_runs_has_every_table_and_figure(fixture_runs, tmp
     # jsrl ran on Hopper only: the aggregate stays over both envs, without it.
     assert "jsrl, srl left out: not run on all of Hopper-v4, Walker2d-v4" in text
     assert "over Hopper-v4, Walker2d-v4; the paper's" in text
+    # Each env's own ratio comes with its own interval, not only the aggregate's.
+    line = next(x for x in text.splitlines() if x.startswith("- Walker2d-v4, s3rl:"))
+    found = re.search(r"reaches baseline's final score ([\d.]+)× \[([\d.]+), ([\d.]+)\]", line)
+    assert found, line
+    point, low, high = map(float, found.groups())
+    assert 1.6 < point < 2.4 and low <= point <= high
 
 
 def test_reference_scores_are_measured_once_and_stored(tmp_path):

@@ -30,6 +30,8 @@ demo: $(STAMP)
 	$(BIN)/snapshotrl demo
 
 test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest -q
 
 test-all: $(STAMP)

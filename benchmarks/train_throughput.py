@@ -120,15 +120,15 @@ def snapshots_for(env_id: str):
 @contextlib.contextmanager
 def instrumented(algo: str, clock: Clock, open_at: int):
     """Timers around the training env, the S3RL wrapper, action selection, updates, evaluation."""
-    from snapshotrl.algos import common, ppo, sac, td3
+    from snapshotrl.algos import buffer, envs as env_module, evaluation, ppo, sac, td3, torch_utils
     from snapshotrl.wrappers import SnapshotReset
 
-    make_env, make_train_env, evaluate = common.make_env, common.make_train_env, common.evaluate
+    make_env, make_train_env, evaluate = env_module.make_env, env_module.make_train_env, evaluation.evaluate
 
-    def timed_make_train_env(config, dataset):
+    def timed_make_train_env(config, dataset, *rest):
         envs = []
-        with mock.patch.object(common, "make_env", lambda *a, **k: envs.append(make_env(*a, **k)) or envs[-1]):
-            env = make_train_env(config, dataset)
+        with mock.patch.object(env_module, "make_env", lambda *a, **k: envs.append(make_env(*a, **k)) or envs[-1]):
+            env = make_train_env(config, dataset, *rest)
         if isinstance(env, SnapshotReset):  # the env inside the wrapper is "env"
             time_env_calls(envs[0], clock, "env")
             time_env_calls(env, clock, "env+wrapper", open_at)
@@ -143,16 +143,16 @@ def instrumented(algo: str, clock: Clock, open_at: int):
         clock.add("evaluation steps", float(lengths.sum()))
         return returns, lengths
 
-    patches = [mock.patch.object(common, "make_train_env", timed_make_train_env),
-               mock.patch.object(common, "evaluate", timed_evaluate)]
+    patches = [mock.patch.object(env_module, "make_train_env", timed_make_train_env),
+               mock.patch.object(evaluation, "evaluate", timed_evaluate)]
     updates = {"td3": (td3, ["update_critics", "update_actor"]), "sac": (sac, ["update_critics", "update_actor", "update_alpha"]),
                "ppo": (ppo, ["update"])}[algo]  # fmt: skip
     module, names = updates
     patches += [mock.patch.object(module, name, clock.timed("updates", getattr(module, name))) for name in names]
     if algo in ("td3", "sac"):
-        patches.append(mock.patch.object(common, "polyak_update", clock.timed("updates", common.polyak_update)))
-        patches.append(mock.patch.object(common.ReplayBuffer, "sample",
-                                         clock.timed("updates", common.ReplayBuffer.sample)))  # fmt: skip
+        patches.append(mock.patch.object(torch_utils, "polyak_update", clock.timed("updates", torch_utils.polyak_update)))
+        patches.append(mock.patch.object(buffer.ReplayBuffer, "sample",
+                                         clock.timed("updates", buffer.ReplayBuffer.sample)))  # fmt: skip
     actor_class = {"td3": td3.Actor, "sac": sac.Actor, "ppo": ppo.Agent}[algo]
     numpy_forward = actor_class.numpy_forward
 

@@ -8,7 +8,7 @@ process, on the same fixed batch (the replay sampling is left out):
 
 * cleanrl: CleanRL's code as it is (two Q-networks, per-parameter target updates, default
   multi-tensor Adam, the actor's loss backpropagated into the critic too);
-* fast: snapshotrl's (`td3.update_critics`, `td3.update_actor`, `common.polyak_update`: both
+* fast: snapshotrl's (`td3.update_critics`, `td3.update_actor`, `torch_utils.polyak_update`: both
   critics as one batched network, the critic frozen in the actor's loss, fused Adam, one
   multi-tensor target update);
 * fast, matmul precision "medium": the same with bfloat16 matrix products (AMX CPUs);
@@ -30,7 +30,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from snapshotrl.algos import common, td3
+from snapshotrl.algos import td3
+from snapshotrl.algos.torch_utils import adam, polyak_update
 from snapshotrl.algos.ensemble import CriticEnsemble
 
 GEMM = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")
@@ -79,7 +80,7 @@ def fast_step(obs_dim: int, act_dim: int, batch: dict, compiled: bool = False) -
     actor, qf1, qf2 = td3.Actor(obs_dim, act_dim, low, high), td3.QNetwork(obs_dim, act_dim), td3.QNetwork(obs_dim, act_dim)
     actor_target = copy.deepcopy(actor)
     critics, critics_target = CriticEnsemble([qf1, qf2]), CriticEnsemble([qf1, qf2])
-    q_optimizer, actor_optimizer = common.adam(critics.parameters(), 3e-4), common.adam(actor.parameters(), 3e-4)
+    q_optimizer, actor_optimizer = adam(critics.parameters(), 3e-4), adam(actor.parameters(), 3e-4)
     update_critics, update_actor = td3.update_critics, td3.update_actor
     if compiled:
         update_critics, update_actor = torch.compile(update_critics), torch.compile(update_actor)
@@ -88,7 +89,7 @@ def fast_step(obs_dim: int, act_dim: int, batch: dict, compiled: bool = False) -
         update_critics(critics, critics_target, actor_target, q_optimizer, batch, config)
         if i % 2 == 0:
             update_actor(actor, critics, actor_optimizer, batch)
-            common.polyak_update([(actor, actor_target), (critics, critics_target)], config.tau)
+            polyak_update([(actor, actor_target), (critics, critics_target)], config.tau)
 
     return step
 

@@ -13,13 +13,9 @@ from . import __version__
 
 
 def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+    from .algos.cli_args import int_at_least
+
+    return int_at_least(1)(text)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -61,18 +57,13 @@ def _parser() -> argparse.ArgumentParser:
     collect.add_argument("--seed", type=int, default=0, help="default: %(default)s")
     collect.add_argument("--out", required=True, help="dataset file to write, e.g. ds.npz")
 
-    train = commands.add_parser("train", help="train a student (or a baseline) and write its curves")
-    _add_run_arguments(train)
-    train.add_argument("--method", default="s3rl", help="baseline, baseline+stt, srl, srl+sc, srl+stt, "
-                       "s3rl, jsrl (default: %(default)s)")  # fmt: skip
+    train = commands.add_parser(
+        "train", help="train a student (or a baseline) and write its curves",
+        description="Train one run. Every run setting has a flag (its help below); the algorithm's "
+        "hyper-parameters are set with --set KEY=VALUE (python -m snapshotrl.algos.td3 --help lists them).")
+    _add_run_arguments(train, method=True)
     train.add_argument("--teacher", default="builtin", help=teacher_source + " (default: %(default)s)")
     train.add_argument("--snapshots", help="use this dataset instead of collecting one from --teacher")
-    train.add_argument("--clusters", type=_positive, default=6, help="K of Status Classification (default: 6)")
-    train.add_argument("--truncate", type=_positive, default=100, help="T of trajectory truncation (default: 100)")
-    train.add_argument("--phase-steps", type=int, default=100_000, help="snapshot phase length (default: 100000)")
-    train.add_argument("--jsrl-horizon", type=int, default=0,
-                       help="jsrl: teacher's roll-in at the start (default: 0, half the env's time limit)")
-    train.add_argument("--jsrl-stages", type=_positive, default=10, help="jsrl: curriculum stages (default: 10)")
     train.add_argument("--out", default="runs", help="runs go to OUT/<env>__<algo>__<method>__seed<seed>")
 
     sweep = commands.add_parser(
@@ -104,7 +95,7 @@ def _parser() -> argparse.ArgumentParser:
     report = commands.add_parser(
         "report", help="normalised scores, Mean/IQM with bootstrap CIs, sample-efficiency ratios, figures",
         description="Read every run under RUNS (config.json + evaluations.csv) and write OUT/report.md with its "
-        "tables and PNG figures (see snapshotrl/report.py for how each number is made).")
+        "tables and PNG figures (docs/experiments.md and the report itself say how each number is made).")
     report.add_argument("runs", nargs="+", help="folders holding run directories, e.g. results/reproduction")
     report.add_argument("--out", default="report", help="folder of report.md and the figures (default: %(default)s)")
     report.add_argument("--baseline", default="baseline", help="the method the others are compared with")
@@ -116,7 +107,7 @@ def _parser() -> argparse.ArgumentParser:
     teacher = commands.add_parser("teacher", help="train and save teachers")
     teacher_commands = teacher.add_subparsers(dest="teacher_command", metavar="COMMAND", required=True)
     teacher_train = teacher_commands.add_parser("train", help="train a teacher and write its card")
-    _add_run_arguments(teacher_train)
+    _add_run_arguments(teacher_train, method=False)
     teacher_train.add_argument("--out", required=True, help="directory of the teacher's run")
     teacher_train.add_argument("--init-from", help="TD3 only: fine-tune this TD3 model (fresh replay buffer)")
     teacher_train.add_argument("--best", action="store_true",
@@ -133,32 +124,37 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--env", required=True, help="env id, e.g. Hopper-v4")
-    parser.add_argument("--algo", default="td3", choices=["td3", "sac", "ppo"], help="default: %(default)s")
-    parser.add_argument("--total-timesteps", type=_positive, default=1_000_000, help="default: %(default)s")
-    parser.add_argument("--seed", type=int, default=1, help="default: %(default)s")
-    parser.add_argument("--learning-starts", type=int, help="steps of random actions first (default: the algorithm's)")
-    parser.add_argument("--eval-every", type=_positive, default=5_000, help="default: %(default)s")
-    parser.add_argument("--device", default="cpu", help="cpu or cuda (default: %(default)s)")
-    parser.add_argument("--threads", type=int, default=0, help="torch threads, 0: torch's default")
-    parser.add_argument("--matmul-precision", choices=["highest", "high", "medium"], default="highest",
-                        help="highest: exact float32 (default); medium: bfloat16 matrix products on CPUs with AMX "
-                        "and GPUs, faster but not the same numbers (docs/performance.md)")  # fmt: skip
+def _add_run_arguments(parser: argparse.ArgumentParser, method: bool) -> None:
+    """The flags of a run, one per RunConfig field (their defaults are RunConfig's), and --set
+    for the algorithm's hyper-parameters; ``method``: S3RL's and JSRL's flags too."""
+    from .algos.cli_args import add_config_arguments
+    from .algos.config import ALGORITHMS, METHOD, RunConfig, names_of_kind
+
+    parser.add_argument("--algo", default="td3", choices=ALGORITHMS, help="default: %(default)s")
+    skip = {"env_id", "out", "init_from"} | (set() if method else names_of_kind(RunConfig, METHOD) | {"method"})
+    parser.add_argument("--env", "--env-id", dest="env_id", required=True, help="env id, e.g. Hopper-v4")
+    add_config_arguments(parser, RunConfig, skip=sorted(skip), only_given=True)
+    if method:  # a student: s3rl unless told otherwise (RunConfig's own default is the baseline)
+        parser.set_defaults(method="s3rl")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="any hyper-parameter of the algorithm (e.g. learning_starts=5000); VALUE is JSON")
     parser.add_argument("--resume", action="store_true", help="continue a killed run from its checkpoint")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _run_settings(args: argparse.Namespace) -> dict:
+    """The settings the command line gave (the config's defaults fill in the rest)."""
     import gymnasium as gym
 
-    gym.spec(args.env)  # an unknown env id fails here, in one line
-    settings = {"env_id": args.env, "seed": args.seed, "total_timesteps": args.total_timesteps,
-                "eval_every": args.eval_every, "device": args.device, "threads": args.threads,
-                "matmul_precision": args.matmul_precision, "progress": not args.no_progress}  # fmt: skip
-    if args.learning_starts is not None:
-        settings["learning_starts"] = args.learning_starts
-    return settings
+    from .algos.cli_args import parse_assignments
+    from .algos.config import RunConfig, check_settings, config_type
+
+    gym.spec(args.env_id)  # an unknown env id fails here, in one line
+    given = {f: getattr(args, f) for f in RunConfig.__dataclass_fields__ if f != "out" and hasattr(args, f)}
+    extra = parse_assignments(args.set)
+    twice = sorted(set(extra) & set(given))
+    if twice:
+        raise ValueError(f"{', '.join(twice)} given both as a flag and with --set: give it once")
+    return check_settings(config_type(args.algo), args.algo, {**given, **extra})
 
 
 def _collect(args: argparse.Namespace) -> None:
@@ -183,36 +179,20 @@ def _collect(args: argparse.Namespace) -> None:
 def _train(args: argparse.Namespace) -> None:
     from .experiment import run
 
-    if args.phase_steps < 0:
-        raise ValueError(f"--phase-steps must be >= 0, got {args.phase_steps}")
-    if args.jsrl_horizon < 0:
-        raise ValueError(f"--jsrl-horizon must be >= 0, got {args.jsrl_horizon}")
-    settings = {**_run_settings(args), "method": args.method, "clusters": args.clusters,
-                "truncate": args.truncate, "phase_steps": args.phase_steps,
-                "jsrl_horizon": args.jsrl_horizon, "jsrl_stages": args.jsrl_stages}  # fmt: skip
-    run_dir = run(args.algo, settings, teacher=args.teacher, snapshots=args.snapshots, out=args.out,
+    run_dir = run(args.algo, _run_settings(args), teacher=args.teacher, snapshots=args.snapshots, out=args.out,
                   resume=args.resume)  # fmt: skip
     print(f"{run_dir}: done; evaluations in {run_dir / 'evaluations.csv'}")
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    import json
-
+    from .algos.cli_args import parse_assignments
     from .sweep import conflicts, grid, load_sweep, preflight, run_sweep, status
 
     spec = load_sweep(args.spec) if args.spec else {}
     overrides = {"env": args.env, "algo": args.algo, "method": args.method, "seed": args.seed,
                  "total_timesteps": args.total_timesteps, "clusters": args.clusters, "truncate": args.truncate,
                  "phase_steps": args.phase_steps, "teacher": args.teacher, "out": args.out}  # fmt: skip
-    given = {k: v for k, v in overrides.items() if v is not None}
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set takes KEY=VALUE, got {item!r}")
-        try:
-            given[key.strip()] = json.loads(value)
-        except json.JSONDecodeError:
-            given[key.strip()] = value  # a plain string
+    given = {k: v for k, v in overrides.items() if v is not None} | parse_assignments(args.set)
     spec.update(given)
     for part in spec.get("grid", []) if isinstance(spec.get("grid"), list) else []:
         if isinstance(part, dict):  # the command line wins in [[grid]] tables too
@@ -256,20 +236,19 @@ def _teacher_train(args: argparse.Namespace) -> None:
     import torch
 
     from .experiment import algorithm, make_config
-    from .teachers import load_teacher, write_card
+    from .teachers import export_checkpoint, load_teacher, write_card
 
-    from .teachers import export_checkpoint
-
-    config_type, train = algorithm(args.algo)
+    _, train = algorithm(args.algo)
     settings = {**_run_settings(args), "out": args.out}
     if args.init_from:
         settings["init_from"] = args.init_from
-    model = train(make_config(config_type, args.algo, settings), None, resume=args.resume)
+    config = make_config(args.algo, settings)
+    model = train(config, None, resume=args.resume)
     if args.best:
         model = export_checkpoint(args.out, Path(args.out) / "teacher.pt", best=True)
     saved = torch.load(model, weights_only=True)
-    teacher = load_teacher(model, env_id=args.env)
-    card = write_card(Path(model), teacher, steps=int(saved["steps"]), seed=args.seed,  # PPO: whole rollouts
+    teacher = load_teacher(model, env_id=args.env_id)
+    card = write_card(Path(model), teacher, steps=int(saved["steps"]), seed=config.seed,  # PPO: whole rollouts
                       trained_from=saved.get("trained_from", ""), selected=saved.get("selected", ""))  # fmt: skip
     print(f"{model}: {card['eval_return_mean']:.1f} ± {card['eval_return_std']:.1f} over "
           f"{card['eval_episodes']} deterministic episodes (card: {Path(model).with_suffix('.json')})")  # fmt: skip

@@ -32,8 +32,9 @@ import numpy as np
 
 from . import __version__
 from ._rng import RNG_WORDS
+from .checks import check_count
 from .errors import DatasetFileError, SnapshotError
-from .snapshot import EnvFingerprint, Snapshot, _adapter, capture, restore
+from .snapshot import EnvFingerprint, Snapshot, capture, check_restorable, fingerprint, restore
 
 __all__ = ["ReplayReport", "SnapshotDataset", "collect", "verify"]
 
@@ -174,7 +175,7 @@ class SnapshotDataset:
 
     def check_compatible(self, env: gym.Env) -> None:
         """Raise :class:`~snapshotrl.SnapshotMismatchError` unless ``env`` can take these snapshots."""
-        _adapter(env).check(self.fingerprint)
+        check_restorable(env, self.fingerprint)
 
     def restore(self, env: gym.Env, index: int, **kwargs: Any) -> tuple[Any, dict]:
         """``snapshotrl.restore(env, self[index])``."""
@@ -306,12 +307,6 @@ def _validated(
 # Collecting.
 
 
-def _positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
 def _name_of(fn: Any) -> str | None:
     if fn is None:
         return None
@@ -354,21 +349,21 @@ def collect(
         ValueError: ``episodes`` or ``every`` is not a positive integer, or ``value_fn``, the
             observation or the simulator state is NaN or infinite.
     """
-    episodes = _positive_int("episodes", episodes)
-    every = _positive_int("every", every)
+    episodes = check_count("episodes", episodes, 1)
+    every = check_count("every", every, 1)
     if isinstance(env, str):
         with gym.make(env) as made:
             return collect(made, policy, episodes=episodes, every=every, value_fn=value_fn,
                            seed=seed, progress=progress)  # fmt: skip
-    fingerprint = _adapter(env).fingerprint  # fails now, not after the first episode
-    if fingerprint.observation_dtype == "object":
-        raise SnapshotError(f"{fingerprint.env_id}: datasets need array observations (a Box space)")
+    fp = fingerprint(env)  # fails now, not after the first episode
+    if fp.observation_dtype == "object":
+        raise SnapshotError(f"{fp.env_id}: datasets need array observations (a Box space)")
     snapshots: list[Snapshot] = []
     rows: dict[str, list] = {"episode_index": [], "step_index": [], "return_so_far": []}
     values: list[float] = []
     totals: dict[str, list] = {name: [] for name in _PER_EPISODE}
     env.action_space.seed(seed)
-    bar = _progress_bar(episodes, fingerprint.env_id) if progress else None
+    bar = _progress_bar(episodes, fp.env_id) if progress else None
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed if episode == 0 else None)
         step, episode_return = 0, 0.0
@@ -411,7 +406,7 @@ def collect(
         "states": np.stack([s.state for s in snapshots]),
         "derived": np.stack([s.derived for s in snapshots]),
         "observations": np.stack([s.observation for s in snapshots]).astype(
-            np.dtype(fingerprint.observation_dtype), copy=False
+            np.dtype(fp.observation_dtype), copy=False
         ),
         "elapsed_steps": np.array([s.elapsed_steps for s in snapshots], dtype=np.int64),
         "rng_states": np.frombuffer(b"".join(s.rng_state for s in snapshots), dtype=np.uint64)
@@ -422,9 +417,9 @@ def collect(
     for name, column in [*rows.items(), *totals.items()]:
         arrays[name] = np.array(column, dtype=_PER_SNAPSHOT.get(name) or _PER_EPISODE[name])
     metadata = {
-        "env_id": fingerprint.env_id,
-        "env_kwargs": json.loads(fingerprint.env_kwargs),
-        "state_signature": fingerprint.state_layout,
+        "env_id": fp.env_id,
+        "env_kwargs": json.loads(fp.env_kwargs),
+        "state_signature": fp.state_layout,
         "versions": _versions(),
         "collection": {
             "policy": _name_of(policy),
@@ -436,7 +431,7 @@ def collect(
         },
     }
     value_array = np.array(values, dtype=np.float64) if value_fn is not None else None
-    return SnapshotDataset(fingerprint, arrays, value_array, metadata)
+    return SnapshotDataset(fp, arrays, value_array, metadata)
 
 
 def _progress_bar(total: int, label: str):

@@ -140,7 +140,7 @@ def run_training_demo(env_id: str = "Hopper-v4", teacher: str = "builtin", seed:
     from concurrent.futures import ProcessPoolExecutor
     import multiprocessing
 
-    from .plots import plot_curves, read_curve
+    from .report.figures import plot_curves, read_curve
 
     out = Path(out)
     settings = {**DEMO_TRAINING, "env_id": env_id, "seed": seed}
@@ -153,7 +153,7 @@ def run_training_demo(env_id: str = "Hopper-v4", teacher: str = "builtin", seed:
           "in parallel...", flush=True)  # fmt: skip
     import shutil
 
-    from .experiment import run_name
+    from .runs import run_name
 
     for method in methods:  # the demo's own scratch runs: start afresh each time
         shutil.rmtree(out / run_name(env_id, "td3", method, seed), ignore_errors=True)

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .checks import check_count
+
 __all__ = ["ClusterSampler", "UniformSampler", "kmeans_1d", "within_cluster_sse"]
 
 
@@ -42,8 +44,7 @@ def kmeans_1d(values: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     in the end point, so each DP row is filled by divide and conquer, one vectorised pass per
     level of the recursion.
     """
-    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
-        raise ValueError(f"k must be a positive integer, got {k!r}")
+    k = check_count("k", k, 1)
     values = np.asarray(values, dtype=np.float64).reshape(-1)
     if values.size == 0:
         raise ValueError("cannot cluster an empty array of values")

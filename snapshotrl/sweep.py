@@ -55,21 +55,21 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from .algos import config as algo_config
+from .algos.config import ALGORITHMS, METHOD, check_settings, config_type
 from .errors import MissingDependencyError
-from .experiment import ALGORITHMS, algorithm, checked_settings, run_name
+from .runs import RunDir, conflicting_settings, run_name
 from .wrappers import METHODS, method_settings
 
 __all__ = ["Cell", "load_sweep", "grid", "preflight", "run_sweep"]
 
-# Sweep keys that are not run settings, and the short names some run settings have.
+# Sweep keys that are not run settings (what a run learns from), and the short names some run
+# settings have. What kind each run setting is (and so whether it makes a tag) is said once, on
+# the config dataclasses (algos/config.py).
 SWEEP_KEYS = ("out", "teacher", "snapshots")
 ALIASES = {"env": "env_id"}
-# How a setting shows in a run's tag when it differs from its default.
-TAG_NAMES = {"clusters": "K", "truncate": "T", "phase_steps": "phase", "jsrl_horizon": "h", "jsrl_stages": "stages"}
-# Settings that are not part of what a run *is*: they never make a tag.
-# (A sweep that changes one of these for a run that exists is refused, not run into it.)
-UNTAGGED = {"env_id", "algo", "method", "seed", "total_timesteps", "eval_every", "eval_episodes",
-            "checkpoint_every", "threads", "device", "progress", "out", "init_from"}  # fmt: skip
+# The method settings, and the sources that, like them, only some methods use.
+METHOD_PARAMETERS = algo_config.names_of_kind(algo_config.RunConfig, METHOD) | {"teacher", "snapshots"}
 
 
 def _uses(method: str) -> set[str]:
@@ -89,9 +89,6 @@ def _uses(method: str) -> set[str]:
     return used
 
 
-METHOD_PARAMETERS = {"clusters", "truncate", "phase_steps", "jsrl_horizon", "jsrl_stages", "teacher", "snapshots"}
-
-
 @dataclass(frozen=True)
 class Cell:
     """One run of a sweep."""
@@ -105,7 +102,7 @@ class Cell:
     @property
     def name(self) -> str:
         s = self.settings
-        return run_name(s["env_id"], self.algo, s["method"], s["seed"]) + (f"__{self.tag}" if self.tag else "")
+        return run_name(s["env_id"], self.algo, s["method"], s["seed"], self.tag)
 
     def key(self) -> str:
         """The run's identity: its whole config (a setting left out is its default)."""
@@ -146,9 +143,7 @@ GENERIC_STEMS = {"model", "best_model", "teacher", "checkpoint", "snapshots"}
 
 def defaults_of(algo: str) -> dict[str, Any]:
     """The default settings of an algorithm's config."""
-    config_type, _ = algorithm(algo)
-    return {f.name: (f.default if f.default is not dataclasses.MISSING else f.default_factory())
-            for f in dataclasses.fields(config_type)}  # fmt: skip
+    return algo_config.defaults(config_type(algo))
 
 
 def variant_tag(algo: str, settings: dict[str, Any], teacher: str | None = None, snapshots: str | None = None) -> str:
@@ -161,13 +156,15 @@ def variant_tag(algo: str, settings: dict[str, Any], teacher: str | None = None,
     >>> variant_tag("td3", {"method": "baseline", "clusters": 3}, teacher="runs/weak/model.pt")
     ''
     """
-    defaults = defaults_of(algo)
+    config = config_type(algo)
+    defaults = algo_config.defaults(config)
+    tagged = algo_config.names_of_kind(config, METHOD, algo_config.HYPER)
     unused = METHOD_PARAMETERS - _uses(settings.get("method", defaults["method"]))
     if settings.get("jsrl_horizon") and "jsrl_horizon" not in unused and "env_id" in settings:
         if settings["jsrl_horizon"] == _default_horizon(settings["env_id"], settings.get("env_kwargs")):
             unused = unused | {"jsrl_horizon"}  # the default roll-in spelt out (train --jsrl-horizon 500)
-    parts = [f"{TAG_NAMES.get(k, k)}{_slug(v)}" for k, v in sorted(settings.items())
-             if k in defaults and k not in UNTAGGED and k not in unused and v != defaults[k]]  # fmt: skip
+    parts = [f"{algo_config.tag_name(config, k)}{_slug(v)}" for k, v in sorted(settings.items())
+             if k in tagged and k not in unused and v != defaults[k]]  # fmt: skip
     if "teacher" not in unused and teacher not in (None, "builtin"):
         parts.append(f"teacher-{_slug(teacher)}")
     if "snapshots" not in unused and snapshots is not None:
@@ -212,15 +209,15 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
     cells: list[Cell] = []
     seen: set[str] = set()
     for algo in algos:
-        config_type, _ = algorithm(algo)
-        defaults = defaults_of(algo)
+        config = config_type(algo)
+        defaults = algo_config.defaults(config)
         unknown = sorted(set(axes) - set(defaults) - set(SWEEP_KEYS))
         if unknown:
             known = sorted(set(defaults) | set(SWEEP_KEYS) | set(ALIASES))
             close = difflib.get_close_matches(unknown[0], known, n=1)
             raise ValueError(f"{algo} has no setting {', '.join(unknown)}"
                              + (f" (did you mean {close[0]}?)" if close else "")
-                             + f"; its settings (the fields of {config_type.__name__}): {', '.join(known)}")  # fmt: skip
+                             + f"; its settings (the fields of {config.__name__}): {', '.join(known)}")  # fmt: skip
         for values in itertools.product(*(axes[k] for k in order)):
             chosen = dict(zip(order, values))
             unused = METHOD_PARAMETERS - _uses(chosen["method"])
@@ -234,7 +231,7 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
                 chosen[key] = defaults[key]
             chosen.setdefault("threads", 1)  # one torch thread per run: Ray gives each run a core
             chosen.setdefault("progress", False)
-            chosen = checked_settings(config_type, algo, chosen)  # bad values fail here, not in each run
+            chosen = check_settings(config, algo, chosen)  # bad values fail here, not in each run
             if chosen.get("jsrl_horizon") and chosen["jsrl_horizon"] == _default_horizon(chosen["env_id"], chosen.get("env_kwargs")):
                 chosen["jsrl_horizon"] = 0  # the default spelt out is the default run, done once
             # Settings off their defaults name the variant (so K=6 of a K sweep *is* the
@@ -308,33 +305,20 @@ def _union_of_grids(spec: dict[str, Any]) -> list[Cell]:
 # Running a sweep
 
 
-# What a resume may change, by algorithm (PPO's schedules depend on the total: it may not).
-MAY_CHANGE = {"td3": ("total_timesteps",), "sac": ("total_timesteps",), "ppo": ()}
-
-
 def conflicts(cell: Cell, out: str | os.PathLike) -> list[str]:
     """The settings in which the run already in the cell's directory differs from the cell."""
-    from .algos.common import NOT_SETTINGS
-
-    config_path = Path(out) / cell.name / "config.json"
-    if not config_path.exists():
+    run = RunDir(Path(out) / cell.name)
+    if not run.exists():
         return []
-    try:
-        previous = json.loads(config_path.read_text())
-    except (OSError, ValueError):
+    previous = run.read_config()
+    if previous is None:
         return ["config.json (unreadable)"]
-    expected = {"algorithm": cell.algo, **defaults_of(cell.algo), **cell.settings}
-    skip = {*NOT_SETTINGS, *MAY_CHANGE.get(cell.algo, ())}
-    defaults = defaults_of(cell.algo)
-    differ = [k for k, v in expected.items() if k not in skip and previous.get(k, defaults.get(k)) != v]
-    if "total_timesteps" in skip and expected["total_timesteps"] < previous.get("total_timesteps", 0):
-        differ.append("total_timesteps")  # a run can be extended, not shortened (see RunFiles)
+    config = config_type(cell.algo)
+    wanted = algo_config.record(config(**cell.settings), cell.algo)
+    differ = conflicting_settings(previous, wanted, config)  # the rule a resume follows (runs.py)
     # What it learned from: directory names show only a teacher's file name, so two teachers
     # called model.pt in folders of the same name would otherwise pass for one.
-    try:
-        sources = json.loads((Path(out) / cell.name / "sources.json").read_text())
-    except (OSError, ValueError):
-        sources = None
+    sources = run.read_sources() if run.sources.exists() else None
     if sources is not None:
         # A dataset, now or when the run started, stands in for the teacher (as in experiment.run).
         from_dataset = cell.snapshots is not None or sources.get("snapshots") is not None
@@ -363,15 +347,13 @@ def status(cell: Cell, out: str | os.PathLike) -> str:
     """``done`` (finished, with the same total steps), ``started`` (killed or to be extended:
     it resumes from its checkpoint), ``new``, or ``conflict`` (its directory holds a run with
     other settings: refused, see :func:`conflicts`)."""
-    from .algos.common import run_finished
-
-    run_dir = Path(out) / cell.name
-    if not (run_dir / "config.json").exists():
+    run = RunDir(Path(out) / cell.name)
+    if not run.exists():
         return "new"
     if conflicts(cell, out):
         return "conflict"
-    total = json.loads((run_dir / "config.json").read_text()).get("total_timesteps")
-    if run_finished(run_dir) and total == cell.settings.get("total_timesteps", defaults_of(cell.algo)["total_timesteps"]):
+    total = (run.read_config() or {}).get("total_timesteps")
+    if run.finished() and total == cell.settings.get("total_timesteps", defaults_of(cell.algo)["total_timesteps"]):
         return "done"
     return "started"
 

@@ -18,7 +18,7 @@ Sources ``load_teacher`` understands:
   not read here: such a teacher would act on unnormalised observations. Export it without
   ``VecNormalize``, or use our PPO, which saves its statistics in the model.
 
-Values follow DESIGN.md: TD3 Q1(s, pi(s)); SAC Q(s, a ~ pi(s)) (the minimum of its critics);
+Values (for Status Classification): TD3 Q1(s, pi(s)); SAC Q(s, a ~ pi(s)) (the minimum of its critics);
 PPO V(s).
 """
 
@@ -27,7 +27,6 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any, Callable
 
@@ -35,12 +34,13 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from .builtin import BUILTIN_ENVS, builtin_teachers  # noqa: F401 (part of this module's API)
 from .errors import SnapshotError
+from .runs import RunDir
 
 __all__ = ["Teacher", "TeacherError", "builtin_teachers", "evaluate_teacher", "export_checkpoint", "load_teacher",
            "write_card"]
 
-BUILTIN_ENVS = ("Hopper-v4", "Walker2d-v4", "HalfCheetah-v4")
 
 
 class TeacherError(SnapshotError, ValueError):
@@ -253,17 +253,6 @@ def _env_from_repo(source: str) -> str | None:
     return "-".join(parts[:2]) if len(parts) >= 2 and parts[1].startswith("v") else None
 
 
-def builtin_teachers() -> dict[str, Path]:
-    """Env id -> shipped model file."""
-    folder = resources.files("snapshotrl") / "builtin_teachers"
-    found = {}
-    for env_id in BUILTIN_ENVS:
-        path = Path(str(folder / f"{env_id}-td3.pt"))
-        if path.exists():
-            found[env_id] = path
-    return found
-
-
 def load_teacher(source: str | os.PathLike, env_id: str | None = None) -> Teacher:
     """A teacher from ``builtin``, our ``model.pt``, a CleanRL file or ``hf://`` repo, or an SB3 zip.
 
@@ -298,7 +287,8 @@ def load_teacher(source: str | os.PathLike, env_id: str | None = None) -> Teache
 
 def evaluate_teacher(teacher: Teacher, episodes: int = 10, seed: int = 0) -> tuple[float, float]:
     """Mean and standard deviation of the return over ``episodes`` deterministic episodes."""
-    from .algos.common import evaluate, make_env
+    from .algos.envs import make_env
+    from .algos.evaluation import evaluate
 
     env = make_env(teacher.env_id)
     teacher.check_env(env)
@@ -310,17 +300,18 @@ def evaluate_teacher(teacher: Teacher, episodes: int = 10, seed: int = 0) -> tup
 def export_checkpoint(run_dir: str | os.PathLike, out: str | os.PathLike, best: bool = False) -> Path:
     """Turn a run into a teacher model file: its latest checkpoint (TD3; for a run still
     going), or with ``best`` the model of its best evaluation so far (any algorithm)."""
-    from .algos.common import save_atomic
+    from .algos.checkpoint import save_atomic
 
-    run_dir, out = Path(run_dir), Path(out)
+    run, out = RunDir(run_dir), Path(out)
+    run_dir = run.root
     if best:
-        path = run_dir / "best_model.pt"
+        path = run.best_model
         if not path.exists():
             raise TeacherError(f"{run_dir} has no best_model.pt (runs write it from their first evaluation on)")
         model = torch.load(path, weights_only=True, map_location="cpu")
     else:
-        state = torch.load(run_dir / "checkpoint.pt", weights_only=True, map_location="cpu")
-        config = json.loads((run_dir / "config.json").read_text())
+        state = torch.load(run.checkpoint, weights_only=True, map_location="cpu")
+        config = run.read_config() or {}
         if config.get("algorithm") != "td3":
             raise TeacherError(f"{run_dir}: only TD3 checkpoints can be exported; use --best for other runs")
         from .algos.ensemble import member_state_dict

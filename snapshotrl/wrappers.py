@@ -13,9 +13,10 @@ from typing import Any, Callable, NamedTuple, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
+from .checks import check_count
 from .dataset import SnapshotDataset
 from .sampling import ClusterSampler, UniformSampler, kmeans_1d
-from .snapshot import _adapter, restore
+from .snapshot import restore, time_limit
 
 __all__ = ["ABLATION", "METHODS", "EpisodeStart", "JumpStart", "SnapshotReset", "make_vector_env",
            "method_settings"]  # fmt: skip
@@ -62,9 +63,41 @@ class EpisodeStart(NamedTuple):
     cluster: int  # its value cluster; -1 for a plain reset or uniform sampling
 
 
-def _check_count(name: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+class PhaseEpisode:
+    """The running episode of a wrapper that changes how episodes start (:class:`SnapshotReset`,
+    :class:`JumpStart`): its return and length since its start, and, when it ends, the
+    ``info["phase_episode"]`` record that keeps it apart from real episodes.
+
+    >>> episode = PhaseEpisode()
+    >>> episode.step(1.5); episode.step(2.0)
+    >>> info = {"episode": {"r": 9.0, "l": 7}}   # an inner RecordEpisodeStatistics' view
+    >>> episode.report(info, index=3)
+    >>> info
+    {'phase_episode': {'r': 3.5, 'l': 2, 'index': 3, 'inner': {'r': 9.0, 'l': 7}}}
+    """
+
+    def __init__(self) -> None:
+        self.steps, self.total = 0, 0.0
+
+    def start(self) -> None:
+        self.steps, self.total = 0, 0.0
+
+    def step(self, reward: SupportsFloat) -> None:
+        self.steps += 1
+        self.total += float(reward)
+
+    def report(self, info: dict[str, Any], **extra: Any) -> None:
+        """Put the ended episode in ``info["phase_episode"]`` (with ``extra``), and move an inner
+        ``RecordEpisodeStatistics``' ``info["episode"]`` inside it: ``info["episode"]`` only
+        ever describes real episodes."""
+        inner = info.pop("episode", None)
+        info["phase_episode"] = {"r": self.total, "l": self.steps, **extra, **({"inner": inner} if inner is not None else {})}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"episode_steps": self.steps, "episode_return": self.total}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.steps, self.total = int(state["episode_steps"]), float(state["episode_return"])
 
 
 class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -152,12 +185,12 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if dataset is not None and not isinstance(dataset, SnapshotDataset):
             raise TypeError(f"dataset must be a snapshotrl.SnapshotDataset or None, got {type(dataset).__name__}")
         if truncate is not None:
-            _check_count("truncate", truncate, 1)
-        _check_count("phase_steps", phase_steps, 0)
+            check_count("truncate", truncate, 1)
+        check_count("phase_steps", phase_steps, 0)
         if seed is not None:
-            _check_count("seed", seed, 0)
+            check_count("seed", seed, 0)
         if clusters is not None:
-            _check_count("clusters", clusters, 1)
+            check_count("clusters", clusters, 1)
         self.dataset = dataset
         self.truncate = truncate
         self.phase_steps = int(phase_steps)
@@ -178,8 +211,7 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._sampler = self._make_sampler(seed)
         self.total_steps = 0  # steps taken through this wrapper
         self.starts: list[EpisodeStart] = []
-        self._episode_steps = 0
-        self._episode_return = 0.0
+        self._episode = PhaseEpisode()
         self._phase_episode = False  # started in the phase, from a snapshot or to be truncated
         self._snapshot = -1  # dataset index this episode started from, or -1
 
@@ -191,8 +223,7 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return {
             "total_steps": self.total_steps,
             "starts": [list(s) for s in self.starts],
-            "episode_steps": self._episode_steps,
-            "episode_return": self._episode_return,
+            **self._episode.state_dict(),
             "phase_episode": self._phase_episode,
             "snapshot": self._snapshot,
             "sampler_rng": None if self._sampler is None else self._sampler.rng.bit_generator.state,
@@ -201,8 +232,7 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.total_steps = int(state["total_steps"])
         self.starts = [EpisodeStart(*s) for s in state["starts"]]
-        self._episode_steps = int(state["episode_steps"])
-        self._episode_return = float(state["episode_return"])
+        self._episode.load_state_dict(state)
         self._phase_episode = bool(state["phase_episode"])
         self._snapshot = int(state["snapshot"])
         if self._sampler is not None and state["sampler_rng"] is not None:
@@ -222,7 +252,7 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return ClusterSampler(self.labels, seed=rng_seed)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
-        self._episode_steps, self._episode_return = 0, 0.0
+        self._episode.start()
         in_phase = self.in_phase
         self._phase_episode = in_phase and (self.dataset is not None or self.truncate is not None)
         if not in_phase or self.dataset is None:
@@ -238,10 +268,10 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         cluster = -1 if self.labels is None else int(self.labels[index])
         self.starts.append(EpisodeStart(self.total_steps, index, cluster))
         obs, info = restore(self.env, self.dataset[index], restore_rng=False, restore_statistics=False)
-        time_limit = _adapter(self.env).time_limit
-        if self.truncate is not None and time_limit is not None:  # leave room for T steps
-            room = max(time_limit._max_episode_steps - self.truncate, 0)
-            time_limit._elapsed_steps = min(time_limit._elapsed_steps, room)
+        limit = time_limit(self.env)
+        if self.truncate is not None and limit is not None:  # leave room for T steps
+            room = max(limit._max_episode_steps - self.truncate, 0)
+            limit._elapsed_steps = min(limit._elapsed_steps, room)
         ds = self.dataset
         info["snapshot"] = {
             "index": index,
@@ -255,24 +285,17 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.total_steps += 1
-        self._episode_steps += 1
-        self._episode_return += float(reward)
+        self._episode.step(reward)
         if self._phase_episode and not terminated:
             # STT, and the end of the phase: no phase episode runs past phase_steps.
             if self.total_steps == self.phase_steps or (
-                self.truncate is not None and self._episode_steps >= self.truncate
+                self.truncate is not None and self._episode.steps >= self.truncate
             ):
                 truncated = True
         if (terminated or truncated) and self._phase_episode:
-            inner = info.pop("episode", None)  # an inner RecordEpisodeStatistics' view of it
             index = self._snapshot
-            info["phase_episode"] = {
-                "r": self._episode_return,
-                "l": self._episode_steps,
-                "index": index,
-                "teacher_return": float(self.dataset.return_so_far[index]) if index >= 0 else 0.0,
-                **({"inner": inner} if inner is not None else {}),
-            }
+            teacher_return = float(self.dataset.return_so_far[index]) if index >= 0 else 0.0
+            self._episode.report(info, index=index, teacher_return=teacher_return)
         return obs, reward, terminated, truncated, info
 
 
@@ -335,18 +358,17 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if not limit:
                 raise ValueError("the env has no time limit to take a default horizon from: pass horizon=...")
             horizon = max(limit // 2, 1)
-        _check_count("horizon", horizon, 1)
+        check_count("horizon", horizon, 1)
         if limit and horizon >= limit:
             raise ValueError(f"horizon {horizon} leaves the student no steps of a {limit}-step episode")
-        _check_count("stages", stages, 1)
-        _check_count("phase_steps", phase_steps, 0)
+        check_count("stages", stages, 1)
+        check_count("phase_steps", phase_steps, 0)
         self.teacher = teacher
         self.horizon = int(horizon)
         self.stages = int(stages)
         self.phase_steps = int(phase_steps)
         self.total_steps = 0  # student steps taken through this wrapper
-        self._episode_steps = 0
-        self._episode_return = 0.0
+        self._episode = PhaseEpisode()  # the student's part of it
         self._teacher_steps = 0  # the roll-in of the current episode
         self._teacher_return = 0.0
 
@@ -366,19 +388,17 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def state_dict(self) -> dict[str, Any]:
         """The wrapper's counters and current episode, for checkpoints (the env inside is
         snapshotted separately)."""
-        return {"total_steps": self.total_steps, "episode_steps": self._episode_steps,
-                "episode_return": self._episode_return, "teacher_steps": self._teacher_steps,
+        return {"total_steps": self.total_steps, **self._episode.state_dict(), "teacher_steps": self._teacher_steps,
                 "teacher_return": self._teacher_return}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.total_steps = int(state["total_steps"])
-        self._episode_steps = int(state["episode_steps"])
-        self._episode_return = float(state["episode_return"])
+        self._episode.load_state_dict(state)
         self._teacher_steps = int(state["teacher_steps"])
         self._teacher_return = float(state["teacher_return"])
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
-        self._episode_steps, self._episode_return = 0, 0.0
+        self._episode.start()
         self._teacher_steps, self._teacher_return = 0, 0.0
         obs, info = self.env.reset(seed=seed, options=options)
         for _ in range(self.rollin_steps()):
@@ -395,20 +415,12 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.total_steps += 1
-        self._episode_steps += 1
-        self._episode_return += float(reward)
+        self._episode.step(reward)
         jumped = self._teacher_steps > 0
         if jumped and not terminated and self.total_steps == self.phase_steps:
             truncated = True  # no episode with a roll-in runs past the phase
         if (terminated or truncated) and jumped:
-            inner = info.pop("episode", None)
-            info["phase_episode"] = {
-                "r": self._episode_return,
-                "l": self._episode_steps,
-                "teacher_steps": self._teacher_steps,
-                "teacher_return": self._teacher_return,
-                **({"inner": inner} if inner is not None else {}),
-            }
+            self._episode.report(info, teacher_steps=self._teacher_steps, teacher_return=self._teacher_return)
         return obs, reward, terminated, truncated, info
 
 
@@ -436,8 +448,8 @@ def make_vector_env(
         vectorization: ``"sync"`` (SyncVectorEnv) or ``"async"`` (AsyncVectorEnv).
         wrapper_kwargs: ``clusters``, ``truncate``, as for :class:`SnapshotReset`.
     """
-    _check_count("num_envs", num_envs, 1)
-    _check_count("phase_steps", phase_steps, 0)
+    check_count("num_envs", num_envs, 1)
+    check_count("phase_steps", phase_steps, 0)
     if vectorization not in ("sync", "async"):
         raise ValueError(f"vectorization must be 'sync' or 'async', got {vectorization!r}")
     build = (lambda: gym.make(make_env)) if isinstance(make_env, str) else make_env

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -250,8 +252,23 @@ def test_a_baseline_asked_for_by_name_must_be_there(tmp_path, capsys):
 
 
 def test_variants_sort_by_method_then_by_number():
-    variants = ["s3rl [K10]", "jsrl", "s3rl [K2]", "s3rl", "baseline"]
-    assert report._variant_order(variants) == ["baseline", "s3rl", "s3rl [K2]", "s3rl [K10]", "jsrl"]
+    variants = [report.Variant("s3rl", ("K10",)), report.Variant("jsrl"), report.Variant("s3rl", ("K2",)),
+                report.Variant("s3rl"), report.Variant("baseline")]
+    assert [v.name for v in report._variant_order(variants)] == ["baseline", "s3rl", "s3rl [K2]", "s3rl [K10]", "jsrl"]
+
+
+def test_a_variant_is_named_as_the_report_always_named_it(tmp_path):
+    curve = np.linspace(0, 0.5, len(STEPS))
+    write_run(tmp_path, "Hopper-v4", "s3rl", 1, curve)
+    write_run(tmp_path, "Hopper-v4", "s3rl", 2, curve, config={"clusters": 3, "truncate": 50})
+    write_run(tmp_path, "Hopper-v4", "s3rl", 3, curve, sources={"teacher": "weak.pt"})
+    untagged, tagged, teacher = sorted(report.find_runs([tmp_path]), key=lambda r: r.seed)
+    assert (untagged.kind.name, tagged.kind.name, teacher.kind.name) == ("s3rl", "s3rl [K3, T50]", "s3rl [teacher-weak]")
+    assert untagged.kind == report.Variant("s3rl") and untagged.variant == "s3rl"
+    assert tagged.kind == report.Variant("s3rl", ("K3", "T50")) and tagged.variant == "s3rl [K3, T50]"
+    # What tells a variant apart is data, not something to read back out of its name.
+    assert tagged.kind.settings == {"clusters": 3, "truncate": 50} and teacher.kind.settings == {"teacher": "weak.pt"}
+    assert teacher.kind.varies_only("teacher") and not tagged.kind.varies_only("clusters")
 
 
 def test_short_runs_are_not_set_next_to_the_paper_at_step_zero(tmp_path):
@@ -292,3 +309,36 @@ def test_every_curve_of_the_learning_curves_is_named_in_a_legend(tmp_path, monke
         curves = {line.get_label() for line in ax.get_lines() if "seeds" in line.get_label()}
         legend = ax.get_legend() or first
         assert curves and curves <= {t.get_text() for t in legend.get_texts()}, ax.get_title()
+
+
+NO_TORCH = """
+import sys
+
+class NoTorch:  # as if torch were not installed, and noting who asks for it
+    asked = []
+
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] == "torch":
+            self.asked.append(name)
+            raise ModuleNotFoundError(f"No module named {name!r}")
+        return None
+
+sys.meta_path.insert(0, NoTorch())
+from snapshotrl.cli import main
+
+code = main(sys.argv[1:])
+assert not NoTorch.asked, f"the report imported {NoTorch.asked}"
+sys.exit(code)
+"""
+
+
+def test_a_report_needs_no_torch(fixture_runs, tmp_path):
+    # (sys.modules["torch"] = None would not do: scipy takes whatever is in sys.modules["torch"]
+    # for the module and fails on None.)
+    refs = tmp_path / "refs.json"
+    refs.write_text(json.dumps(REFERENCES))
+    out = tmp_path / "report"
+    argv = ["report", str(fixture_runs), "--out", str(out), "--reps", "20", "--references", str(refs)]
+    done = subprocess.run([sys.executable, "-c", NO_TORCH, *argv], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "### Against the baseline" in (out / "report.md").read_text() and (out / "td3_sweep_K.png").exists()

@@ -11,6 +11,7 @@ import pytest
 from conftest import CLASSIC_IDS, MUJOCO_IDS, advance, bits, first_difference, random_actions, rollout
 
 import snapshotrl
+from snapshotrl import simulators
 from snapshotrl import snapshot as snapshot_module
 
 CONTINUATION = 120  # steps compared after each restore (the spec asks for at least 100)
@@ -80,7 +81,7 @@ def test_acrobot_keeps_the_float32_state_of_a_fresh_reset():
 def test_humanoid_needs_its_derived_arrays(monkeypatch):
     """Without xipos & co. the first reward after a restore is wrong: the extra data matters."""
     key = "gymnasium.envs.mujoco.humanoid_v4.HumanoidEnv"
-    monkeypatch.setitem(snapshot_module._KNOWN_DERIVED, key, ())
+    monkeypatch.setitem(simulators._KNOWN_DERIVED, key, ())
     env = gym.make("Humanoid-v4")
     advance(env, 10, seed=0)
     snap = snapshotrl.capture(env)
@@ -92,7 +93,7 @@ def test_humanoid_needs_its_derived_arrays(monkeypatch):
 
 
 def test_set_state_with_qpos_qvel_alone_is_not_exact():
-    """The reason for mj_getState: the obvious set_state(qpos, qvel) diverges (DESIGN.md)."""
+    """The reason for mj_getState: the obvious set_state(qpos, qvel) diverges (docs/design.md)."""
     diverged = 0
     for seed in range(5):
         env = gym.make("Walker2d-v4")
@@ -312,7 +313,7 @@ def test_default_kwargs_given_explicitly_are_not_a_difference(hopper):
 
 def test_per_field_copies_are_exact_too(monkeypatch):
     """The fallback used where the one-view gather of derived arrays is not possible."""
-    monkeypatch.setattr(snapshot_module._MujocoSimulator, "_gather_index", lambda self: (None, None))
+    monkeypatch.setattr(simulators._MujocoSimulator, "_gather_index", lambda self: (None, None))
     check_continuation("Humanoid-v5", seed=5, warmup=8)
 
 

@@ -91,7 +91,7 @@ def rows(path):
 
 def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(tmp_path, monkeypatch, capsys):
     pytest.importorskip("ray")
-    from snapshotrl.algos import common
+    from snapshotrl.algos import evaluation
 
     out = tmp_path / "runs"
     broken = tmp_path / "broken.npz"  # there (so the sweep starts it), but no snapshot file: the run fails
@@ -105,17 +105,17 @@ def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(tmp_path
     baseline = cells[0]
 
     # A run killed after its checkpoint at step 300 (here, in this process) ...
-    real_evaluate = common.evaluate
+    real_evaluate = evaluation.evaluate
 
     def killed_at_600(policy, env, episodes, seed):
         if seed == 1 + 10_000 + 600:
             raise KeyboardInterrupt("killed")
         return real_evaluate(policy, env, episodes, seed)
 
-    monkeypatch.setattr(common, "evaluate", killed_at_600)
+    monkeypatch.setattr(evaluation, "evaluate", killed_at_600)
     with pytest.raises(KeyboardInterrupt):
         run_cell(baseline, str(out))
-    monkeypatch.setattr(common, "evaluate", real_evaluate)
+    monkeypatch.setattr(evaluation, "evaluate", real_evaluate)
     assert status(baseline, out) == "started"
     before = rows(out / baseline.name / "evaluations.csv")
     assert [r["step"] for r in before] == ["0", "300"]

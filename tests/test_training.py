@@ -13,7 +13,7 @@ import pytest
 
 pytest.importorskip("torch")
 import snapshotrl  # noqa: E402
-from snapshotrl.algos import common, ppo, sac, td3  # noqa: E402
+from snapshotrl.algos import evaluation, ppo, run_files, sac, td3  # noqa: E402
 from snapshotrl.cli import main  # noqa: E402
 from snapshotrl.demo import LinearPolicy  # noqa: E402
 from snapshotrl.experiment import run  # noqa: E402
@@ -79,18 +79,18 @@ def test_a_resumed_run_is_the_run_that_was_never_stopped(tmp_path, teacher_data,
     assert [r["step"] for r in rows(whole.parent / "evaluations.csv")] == ["0", "300", "600", "900"]
 
     crash_seed = 1 + 10_000 + 900  # the evaluation at step 900: after the checkpoint at 600
-    real_evaluate = common.evaluate
+    real_evaluate = evaluation.evaluate
 
     def crashing_evaluate(policy, env, episodes, seed):
         if seed == crash_seed:
             raise KeyboardInterrupt("killed")
         return real_evaluate(policy, env, episodes, seed)
 
-    monkeypatch.setattr(common, "evaluate", crashing_evaluate)
+    monkeypatch.setattr(evaluation, "evaluate", crashing_evaluate)
     config = config_type(**settings, out=str(tmp_path / "resumed"))
     with pytest.raises(KeyboardInterrupt):
         train(config, ds)
-    monkeypatch.setattr(common, "evaluate", real_evaluate)
+    monkeypatch.setattr(evaluation, "evaluate", real_evaluate)
     (tmp_path / "resumed" / "evaluations.csv").open("a").write("700,1,1,1,1,1,1\n")  # a row after the checkpoint
     with pytest.raises(FileExistsError, match="--resume"):
         train(config, ds)
@@ -197,7 +197,7 @@ def test_a_resume_under_other_code_keeps_the_versions_the_run_started_with(tmp_p
     td3.train(td3.TD3Config(**{**settings, "total_timesteps": 600}, out=str(tmp_path)), resume=True)
     assert json.loads((tmp_path / "versions.json").read_text()) == started  # same code: nothing to add
     newer = {**started, "snapshotrl_commit": "0123abc"}
-    monkeypatch.setattr(common, "versions", lambda: newer)
+    monkeypatch.setattr(run_files, "versions", lambda: newer)
     for total in (900, 1200):  # the same newer code twice is recorded once
         td3.train(td3.TD3Config(**{**settings, "total_timesteps": total}, out=str(tmp_path)), resume=True)
     assert json.loads((tmp_path / "versions.json").read_text()) == {**started, "resumed_with": [newer]}
@@ -222,7 +222,7 @@ def test_methods_with_snapshots_need_them(tmp_path):
         (["train", "--env", "Walker2d-v4", "--teacher", "{model}"], "trained on Hopper-v4, not Walker2d-v4"),
         (["train", "--env", "Hopper-v4", "--teacher", "{garbage}"], "not a readable snapshotrl model"),
         (["collect", "--env", "Hopper-v4", "--teacher", "{garbage}", "--out", "{tmp}/x.npz"], "not a readable"),
-        (["teacher", "train", "--env", "Hopper-v4", "--algo", "ppo", "--learning-starts", "5", "--out", "{tmp}/p"],
+        (["teacher", "train", "--env", "Hopper-v4", "--algo", "ppo", "--set", "learning_starts=5", "--out", "{tmp}/p"],
          "ppo has no setting learning_starts"),
     ],
 )
@@ -245,7 +245,7 @@ def test_cli_refuses_non_positive_counts(capsys, flag):
 
 def test_cli_collect_and_teacher_train(tmp_path, capsys):
     teacher_dir = tmp_path / "teacher"
-    assert main(["teacher", "train", "--env", "Hopper-v4", "--total-timesteps", "300", "--learning-starts", "200",
+    assert main(["teacher", "train", "--env", "Hopper-v4", "--total-timesteps", "300", "--set", "learning_starts=200",
                  "--eval-every", "300", "--no-progress", "--out", str(teacher_dir)]) == 0  # fmt: skip
     card = json.loads((teacher_dir / "model.json").read_text())
     assert card["env_id"] == "Hopper-v4" and card["eval_episodes"] == 10 and card["steps"] == 300
@@ -299,15 +299,15 @@ def test_a_run_being_trained_cannot_be_trained_by_a_second_process(tmp_path):
     import subprocess
     import sys
 
-    files = common.RunFiles(tmp_path / "run", td3.TD3Config(), "td3", resume=False)
+    files = run_files.RunFiles(tmp_path / "run", td3.TD3Config(), "td3", resume=False)
     second = subprocess.run([sys.executable, "-c", (
-        "from snapshotrl.algos import common, td3\n"
-        f"common.RunFiles({str(tmp_path / 'run')!r}, td3.TD3Config(), 'td3', resume=True)")],
+        "from snapshotrl.algos import run_files, td3\n"
+        f"run_files.RunFiles({str(tmp_path / 'run')!r}, td3.TD3Config(), 'td3', resume=True)")],
         capture_output=True, text=True)  # fmt: skip
     assert second.returncode != 0 and "being trained by another process" in second.stderr
     files.close()  # the run ends: now it can be resumed elsewhere
     third = subprocess.run([sys.executable, "-c", (
-        "from snapshotrl.algos import common, td3\n"
-        f"common.RunFiles({str(tmp_path / 'run')!r}, td3.TD3Config(), 'td3', resume=True)")],
+        "from snapshotrl.algos import run_files, td3\n"
+        f"run_files.RunFiles({str(tmp_path / 'run')!r}, td3.TD3Config(), 'td3', resume=True)")],
         capture_output=True, text=True)  # fmt: skip
     assert third.returncode == 0, third.stderr

@@ -16,7 +16,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from snapshotrl.algos import common, sac, td3
+from snapshotrl.algos import sac, td3
+from snapshotrl.algos.torch_utils import adam, polyak_update
 from snapshotrl.algos.ensemble import CriticEnsemble
 
 OBS, ACT, BATCH, UPDATES = 11, 3, 64, 12
@@ -65,8 +66,8 @@ def test_td3_updates_match_cleanrl():
 
     fast_actor, fast_actor_target = copy.deepcopy(actor), copy.deepcopy(actor)
     critics, critics_target = CriticEnsemble([qf1, qf2]), CriticEnsemble([qf1, qf2])
-    fast_q_optimizer = common.adam(critics.parameters(), config.learning_rate)
-    fast_actor_optimizer = common.adam(fast_actor.parameters(), config.learning_rate)
+    fast_q_optimizer = adam(critics.parameters(), config.learning_rate)
+    fast_actor_optimizer = adam(fast_actor.parameters(), config.learning_rate)
 
     for step in range(UPDATES):
         batch = fixed_batch(step % 3)
@@ -98,7 +99,7 @@ def test_td3_updates_match_cleanrl():
                     for param, target_param in zip(net.parameters(), target.parameters()):
                         target_param.data.copy_(config.tau * param.data + (1 - config.tau) * target_param.data)
             td3.update_actor(fast_actor, critics, fast_actor_optimizer, batch)
-            common.polyak_update([(fast_actor, fast_actor_target), (critics, critics_target)], config.tau)
+            polyak_update([(fast_actor, fast_actor_target), (critics, critics_target)], config.tau)
 
     assert_close(actor.state_dict(), fast_actor.state_dict())
     assert_close(actor_target.state_dict(), fast_actor_target.state_dict())
@@ -123,8 +124,8 @@ def test_sac_updates_match_cleanrl():
 
     fast_actor = copy.deepcopy(actor)
     critics, critics_target = CriticEnsemble([qf1, qf2]), CriticEnsemble([qf1, qf2])
-    fast_q_optimizer = common.adam(critics.parameters(), config.q_lr)
-    fast_actor_optimizer = common.adam(fast_actor.parameters(), config.policy_lr)
+    fast_q_optimizer = adam(critics.parameters(), config.q_lr)
+    fast_actor_optimizer = adam(fast_actor.parameters(), config.policy_lr)
     fast_log_alpha = torch.zeros(1, requires_grad=True)
     fast_a_optimizer = torch.optim.Adam([fast_log_alpha], lr=config.q_lr)
     fast_alpha = fast_log_alpha.exp().detach()
@@ -170,7 +171,7 @@ def test_sac_updates_match_cleanrl():
                 sac.update_actor(fast_actor, critics, fast_actor_optimizer, batch, fast_alpha)
                 fast_alpha = sac.update_alpha(fast_actor, fast_log_alpha, fast_a_optimizer, batch["obs"],
                                               target_entropy)  # fmt: skip
-        common.polyak_update([(critics, critics_target)], config.tau)
+        polyak_update([(critics, critics_target)], config.tau)
 
     assert_close(actor.state_dict(), fast_actor.state_dict())
     torch.testing.assert_close(fast_log_alpha.detach(), log_alpha.detach(), rtol=1e-4, atol=1e-6)
@@ -187,7 +188,7 @@ def test_numpy_actions_are_the_torch_actions_and_follow_the_weights():
     td3_numpy = td3_actor.numpy_forward()
     sac_deterministic, sac_sample = sac_actor.numpy_forward()
     for actor in (td3_actor, sac_actor):  # a training step and a checkpoint load, both in place
-        optimizer = common.adam(actor.parameters(), 1e-2)
+        optimizer = adam(actor.parameters(), 1e-2)
         out = actor(torch.as_tensor(obs, dtype=torch.float32))
         (out if isinstance(out, torch.Tensor) else out[0]).sum().backward()
         optimizer.step()
@@ -265,7 +266,7 @@ def test_ppo_update_matches_cleanrl():
     rollout = {"obs": torch.randn(256, OBS, generator=g), "actions": torch.randn(256, ACT, generator=g),
                "logprobs": torch.randn(256, generator=g) - 3, "values": torch.randn(256, generator=g),
                "advantages": torch.randn(256, generator=g), "returns": torch.randn(256, generator=g)}  # fmt: skip
-    stats = ppo.update(agent, common.adam(agent.parameters(), 3e-4, eps=1e-5), rollout, config,
+    stats = ppo.update(agent, adam(agent.parameters(), 3e-4, eps=1e-5), rollout, config,
                        torch.Generator().manual_seed(1))  # fmt: skip
 
     optimizer = torch.optim.Adam(reference.parameters(), lr=3e-4, eps=1e-5)  # CleanRL's loop, verbatim

@@ -236,11 +236,11 @@ def test_refuses_an_empty_dataset(hopper_ds):
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"clusters": 0}, "clusters must be an integer >= 1"),
-        ({"clusters": 2.5}, "clusters must be an integer >= 1"),
-        ({"clusters": 0, "dataset": None}, "clusters must be an integer >= 1"),
-        ({"truncate": 0}, "truncate must be an integer >= 1"),
-        ({"truncate": -5}, "truncate must be an integer >= 1"),
+        ({"clusters": 0}, "clusters must be a positive integer"),
+        ({"clusters": 2.5}, "clusters must be a positive integer"),
+        ({"clusters": 0, "dataset": None}, "clusters must be a positive integer"),
+        ({"truncate": 0}, "truncate must be a positive integer"),
+        ({"truncate": -5}, "truncate must be a positive integer"),
         ({"phase_steps": -1}, "phase_steps must be an integer >= 0"),
         ({"seed": "zero"}, "seed must be an integer"),
     ],

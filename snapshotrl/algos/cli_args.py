@@ -10,6 +10,9 @@ import json
 import textwrap
 from typing import Any, Sequence
 
+from ..checks import count_rule
+from .config import minimum_of
+
 
 def field_docs(config_type: type) -> dict[str, str]:
     """The string literal under each field of a dataclass (and its bases), read from the source."""
@@ -25,30 +28,65 @@ def field_docs(config_type: type) -> dict[str, str]:
     return docs
 
 
-def positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+def int_at_least(minimum: int):
+    """An argparse type: an integer of at least ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected {count_rule(minimum)}, got {value}")
+        return value
+
+    parse.__name__ = "integer"  # what argparse names in its errors
+    return parse
 
 
-def add_config_arguments(parser: argparse.ArgumentParser, config_type: type, skip: Sequence[str] = ()) -> None:
+def add_config_arguments(parser: argparse.ArgumentParser, config_type: type, skip: Sequence[str] = (),
+                         flags: dict[str, Sequence[str]] | None = None, only_given: bool = False) -> None:  # fmt: skip
+    """One flag per field of ``config_type`` (``--learning-starts`` for ``learning_starts``), its
+    type, range and choices from the field's metadata (algos/config.py), its help the field's
+    docstring. ``flags`` renames some (``{"env_id": ["--env", "--env-id"]}``); with
+    ``only_given``, flags left out of the command line are left out of the namespace, so that
+    the config class's own defaults apply."""
     docs = field_docs(config_type)
     for f in dataclasses.fields(config_type):
         if f.name in skip:
             continue
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        flag = "--" + f.name.replace("_", "-")
-        help_text = f"{docs.get(f.name, '')} (default: {default!r})"
+        names = (flags or {}).get(f.name) or ["--" + f.name.replace("_", "-")]
+        given = {"dest": f.name, "help": f"{docs.get(f.name, '')} (default: {default!r})"}
+        given["default"] = argparse.SUPPRESS if only_given else default
         if isinstance(default, bool):
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_text)
+            parser.add_argument(*names, action=argparse.BooleanOptionalAction, **given)
         elif isinstance(default, dict):
-            parser.add_argument(flag, type=json.loads, default=default, help=help_text + "; JSON")
+            parser.add_argument(*names, type=json.loads, **{**given, "help": given["help"] + "; JSON"})
         elif isinstance(default, int):
-            kind = positive_int if default > 0 and f.name not in ("seed", "threads") else int
-            parser.add_argument(flag, type=kind, default=default, help=help_text)
+            parser.add_argument(*names, type=int_at_least(minimum_of(f)), **given)
+        elif f.metadata.get("choices"):
+            parser.add_argument(*names, choices=f.metadata["choices"], **given)
         else:
-            parser.add_argument(flag, type=type(default), default=default, help=help_text)
+            parser.add_argument(*names, type=type(default), **given)
+
+
+def parse_assignments(items: Sequence[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` items (``--set``): VALUE is JSON, or else a plain string.
+
+    >>> parse_assignments(["learning_rate=1e-3", "clusters=[3, 6]", "teacher=runs/weak/model.pt"])
+    {'learning_rate': 0.001, 'clusters': [3, 6], 'teacher': 'runs/weak/model.pt'}
+    """
+    settings: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--set takes KEY=VALUE, got {item!r}")
+        try:
+            settings[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            settings[key.strip()] = value  # a plain string
+    return settings
 
 
 def config_from_args(config_type: type, args: argparse.Namespace) -> Any:

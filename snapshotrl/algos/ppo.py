@@ -16,7 +16,6 @@ observation is at hand (no vector-env autoreset to get wrong).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -26,46 +25,10 @@ import torch
 import torch.nn as nn
 from torch.distributions.normal import Normal
 
-from snapshotrl.algos import common
+from snapshotrl.algos import checkpoint, envs, evaluation, run_files, torch_utils
+from snapshotrl.algos.config import PPOConfig
 from snapshotrl.dataset import SnapshotDataset
 
-
-@dataclass
-class PPOConfig(common.RunConfig):
-    """PPO's hyper-parameters, CleanRL's defaults; the run's own settings are in RunConfig."""
-
-    total_timesteps: int = 1_000_000
-    """total environment steps (rounded down to whole rollouts)"""
-    learning_rate: float = 3e-4
-    """the learning rate of the optimizer"""
-    num_steps: int = 2048
-    """the number of steps per policy rollout"""
-    anneal_lr: bool = True
-    """anneal the learning rate linearly to zero"""
-    gamma: float = 0.99
-    """the discount factor gamma"""
-    gae_lambda: float = 0.95
-    """the lambda of the general advantage estimation"""
-    num_minibatches: int = 32
-    """the number of mini-batches"""
-    update_epochs: int = 10
-    """the K epochs to update the policy"""
-    norm_adv: bool = True
-    """advantages normalization"""
-    clip_coef: float = 0.2
-    """the surrogate clipping coefficient"""
-    clip_vloss: bool = True
-    """use a clipped loss for the value function"""
-    ent_coef: float = 0.0
-    """coefficient of the entropy"""
-    vf_coef: float = 0.5
-    """coefficient of the value function"""
-    max_grad_norm: float = 0.5
-    """the maximum norm for the gradient clipping"""
-    target_kl: float = 0.0
-    """the target KL divergence threshold (0: none)"""
-    checkpoint_every: int = 25_000
-    """save a checkpoint at the first rollout boundary after every this many steps"""
 
 
 class RunningMeanStd:
@@ -127,6 +90,30 @@ class Agent(nn.Module):
             action = probs.sample()
         return action, probs.log_prob(action).sum(1), probs.entropy().sum(1), self.critic(x)
 
+    def torch_forward(self, device: torch.device) -> tuple[Callable[[np.ndarray], tuple[np.ndarray, float, float]],
+                                                          Callable[[np.ndarray], float],
+                                                          Callable[[np.ndarray], np.ndarray]]:  # fmt: skip
+        """(act, value, mean) for one normalised observation, in torch on ``device``: what
+        :meth:`numpy_forward` computes, for devices other than the CPU."""
+
+        def tensor(obs: np.ndarray) -> torch.Tensor:
+            return torch.as_tensor(obs, device=device)[None]
+
+        @torch.no_grad()
+        def act(obs: np.ndarray) -> tuple[np.ndarray, float, float]:
+            action, logprob, _, value = self.get_action_and_value(tensor(obs))
+            return action[0].cpu().numpy(), float(logprob[0]), float(value[0, 0])
+
+        @torch.no_grad()
+        def value(obs: np.ndarray) -> float:
+            return float(self.get_value(tensor(obs))[0, 0])
+
+        @torch.no_grad()
+        def mean(obs: np.ndarray) -> np.ndarray:
+            return self.actor_mean(tensor(obs))[0].cpu().numpy()
+
+        return act, value, mean
+
     def numpy_forward(self) -> tuple[Callable[[np.ndarray], tuple[np.ndarray, float, float]],
                                      Callable[[np.ndarray], float], Callable[[np.ndarray], np.ndarray]]:  # fmt: skip
         """(act, value, mean) for one normalised observation, computed by numpy on views of the
@@ -136,8 +123,8 @@ class Agent(nn.Module):
         times the arithmetic. The views stay current: optimizers and ``load_state_dict`` work
         in place.
         """
-        actor = [common.numpy_layer(self.actor_mean[i]) for i in (0, 2, 4)]
-        critic = [common.numpy_layer(self.critic[i]) for i in (0, 2, 4)]
+        actor = [torch_utils.numpy_layer(self.actor_mean[i]) for i in (0, 2, 4)]
+        critic = [torch_utils.numpy_layer(self.critic[i]) for i in (0, 2, 4)]
         log_std = self.actor_logstd.detach().numpy()[0]
         half_log_2pi = np.float32(0.5 * np.log(2 * np.pi))
 
@@ -224,15 +211,16 @@ def advantages_and_returns(rewards: np.ndarray, values: np.ndarray, dones: np.nd
 def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: bool = False,
           teacher: Callable[[np.ndarray], np.ndarray] | None = None) -> Path:
     """Train, writing the run's files to ``config.out``; returns the path of the final model."""
-    common.set_up_torch(config)
+    torch_utils.set_up_torch(config)
     device = torch.device(config.device)
-    # total_timesteps sets the learning-rate schedule: a resumed PPO run may not change it.
-    files = common.RunFiles(config.out, config, "ppo", resume, may_change=())
+    # total_timesteps sets the learning-rate schedule: a resumed PPO run may not change it
+    # (PPOConfig's total_timesteps is not extendable).
+    files = run_files.RunFiles(config.out, config, "ppo", resume)
     np_rng = np.random.default_rng(config.seed)
     torch.manual_seed(config.seed)
     minibatch_generator = torch.Generator().manual_seed(config.seed)
 
-    env = common.make_train_env(config, dataset, teacher)
+    env = envs.make_train_env(config, dataset, teacher)
     space = env.action_space
     assert isinstance(space, gym.spaces.Box), "PPO here needs a continuous (Box) action space"
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))
@@ -243,73 +231,60 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
         raise ValueError(f"total_timesteps ({config.total_timesteps}) is less than one rollout ({batch_size})")
 
     agent = Agent(obs_dim, act_dim).to(device)
-    optimizer = common.adam(agent.parameters(), config.learning_rate, eps=1e-5)
+    optimizer = torch_utils.adam(agent.parameters(), config.learning_rate, eps=1e-5)
     obs_rms, return_rms = RunningMeanStd((obs_dim,)), RunningMeanStd(())
-    discounted_return = np.zeros(1)  # NormalizeReward's running discounted reward
+    discounted_return = 0.0  # NormalizeReward's running discounted reward
+
+    if device.type == "cpu":  # the same numbers as torch's, without its per-call overhead
+        policy_step, value_of, mean_action = agent.numpy_forward()
+    else:
+        policy_step, value_of, mean_action = agent.torch_forward(device)
 
     def act(raw_obs: np.ndarray) -> np.ndarray:  # deterministic, with frozen normalisation
-        with torch.no_grad():
-            x = torch.as_tensor(normalize_obs(raw_obs, obs_rms), device=device)[None]
-            return np.clip(agent.actor_mean(x)[0].cpu().numpy(), low, high)
-
-    def policy_step(obs: np.ndarray) -> tuple[np.ndarray, float, float]:  # (action, log pi, V) in torch
-        with torch.no_grad():
-            action, logprob, _, value = agent.get_action_and_value(torch.as_tensor(obs, device=device)[None])
-        return action[0].cpu().numpy(), float(logprob[0]), float(value[0, 0])
-
-    def value_of(obs: np.ndarray) -> float:
-        with torch.no_grad():
-            return float(agent.get_value(torch.as_tensor(obs, device=device)[None])[0, 0])
-
-    if device.type == "cpu":  # the same numbers without torch's per-call overhead
-        policy_step, value_of, mean_action = agent.numpy_forward()
-
-        def act(raw_obs: np.ndarray) -> np.ndarray:
-            return np.clip(mean_action(normalize_obs(raw_obs, obs_rms)), low, high)
+        return np.clip(mean_action(normalize_obs(raw_obs, obs_rms)), low, high)
 
     def observe(raw_obs: np.ndarray) -> np.ndarray:
         obs_rms.update(raw_obs)
         return normalize_obs(raw_obs, obs_rms)
 
     def model(step: int) -> dict:  # the model file's contents: the normalisation goes with it
-        return {**common.model_header("ppo", config, obs_dim, act_dim, low, high, step),
+        return {**checkpoint.model_header("ppo", config, obs_dim, act_dim, low, high, step),
                 "agent": agent.state_dict(), "obs_rms": obs_rms.state_dict(), "return_rms": return_rms.state_dict()}
 
     modules = {"agent": agent, "optimizer": optimizer}
-    state = {"next_done": 0.0}  # 1.0 when the rollout's last step ended an episode
-    checkpointer = common.Checkpointer(files, modules, np_rng, minibatch_generator, extra=lambda: {
-        "obs_rms": obs_rms.state_dict(), "return_rms": return_rms.state_dict(),
-        "discounted_return": float(discounted_return[0]), "next_done": float(state["next_done"]),
-    })  # fmt: skip
-    start, wall_before, raw_obs, extra = common.start_run(files, checkpointer, env, config.seed, resume)
+    next_done = 0.0  # 1.0 when the rollout's last step ended an episode
+
+    def ppo_state() -> dict[str, Any]:  # what PPO adds to a checkpoint: read when it is saved
+        return {"obs_rms": obs_rms.state_dict(), "return_rms": return_rms.state_dict(),
+                "discounted_return": float(discounted_return), "next_done": float(next_done)}  # fmt: skip
+
+    checkpointer = checkpoint.Checkpointer(files.dir.checkpoint, modules, np_rng, minibatch_generator, extra=ppo_state)
+    start, wall_before, raw_obs, extra = run_files.start_run(files, checkpointer, env, config.seed, resume)
     if extra is not None:
         obs_rms.load_state_dict(extra["obs_rms"])
         return_rms.load_state_dict(extra["return_rms"])
-        discounted_return[0] = extra["discounted_return"]
-        state["next_done"] = extra["next_done"]
+        discounted_return, next_done = float(extra["discounted_return"]), float(extra["next_done"])
         next_obs = normalize_obs(raw_obs, obs_rms)  # the checkpoint was taken after observing it
     else:
         next_obs = observe(raw_obs)
-    progress = common.Progress(num_iterations * batch_size, start, f"ppo {config.method} {config.env_id}", config.progress)
-    evaluations = common.Evaluations(files, config, act, env, progress, model)
-    clock = common.now() - wall_before
+    progress = run_files.Progress(num_iterations * batch_size, start, f"ppo {config.method} {config.env_id}", config.progress)
+    evaluations = evaluation.Evaluations(files, config, act, env, progress, model)
+    clock = run_files.now() - wall_before
 
     rollout = {name: np.zeros((config.num_steps, *shape), np.float32) for name, shape in
                (("obs", (obs_dim,)), ("actions", (act_dim,)), ("logprobs", ()), ("rewards", ()),
                 ("dones", ()), ("values", ()))}  # fmt: skip
     global_step = start
-    next_done = state["next_done"]
     last_checkpoint = start
     for iteration in range(start // batch_size + 1, num_iterations + 1):
         if global_step - last_checkpoint >= config.checkpoint_every:
-            state["next_done"] = next_done
-            checkpointer.save(global_step, common.now() - clock, env, raw_obs)
+            checkpointer.save(global_step, run_files.now() - clock, env, raw_obs)
             last_checkpoint = global_step
         if config.anneal_lr:
             optimizer.param_groups[0]["lr"] = (1.0 - (iteration - 1.0) / num_iterations) * config.learning_rate
 
         for step in range(config.num_steps):
-            evaluations(global_step, common.now() - clock)
+            evaluations(global_step, run_files.now() - clock)
             global_step += 1
             action, logprob, value = policy_step(next_obs)
             rollout["obs"][step], rollout["dones"][step] = next_obs, next_done
@@ -317,8 +292,8 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
 
             raw_obs, reward, terminated, truncated, info = env.step(np.clip(action, low, high))
             files.log_episode(info, global_step)
-            discounted_return[0] = discounted_return[0] * config.gamma * (1 - terminated) + float(reward)
-            return_rms.update(discounted_return[0])
+            discounted_return = discounted_return * config.gamma * (1 - terminated) + float(reward)
+            return_rms.update(discounted_return)
             reward = float(np.clip(reward / np.sqrt(return_rms.var + 1e-8), -10, 10))
             final_obs = observe(raw_obs)
             if truncated and not terminated:  # the return goes on: bootstrap from V(final obs)
@@ -340,8 +315,7 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
         files.scalar("losses/clipfrac", stats["clipfrac"].item(), global_step)
         progress.steps_done(global_step, files, every=batch_size)
 
-    state["next_done"] = next_done
-    return common.finish_run(files, evaluations, checkpointer, progress, env, global_step, common.now() - clock,
+    return run_files.finish_run(files, evaluations, checkpointer, progress, env, global_step, run_files.now() - clock,
                              raw_obs, model(global_step))
 
 

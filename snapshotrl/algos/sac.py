@@ -11,7 +11,6 @@ exact resume; the method only changes how the training env is built.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -21,40 +20,15 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from snapshotrl.algos import common
+from snapshotrl.algos import checkpoint, envs, evaluation, run_files, torch_utils
+from snapshotrl.algos.buffer import ReplayBuffer
+from snapshotrl.algos.config import SACConfig
 from snapshotrl.algos.ensemble import CriticEnsemble
 from snapshotrl.dataset import SnapshotDataset
 
 LOG_STD_MAX = 2
 LOG_STD_MIN = -5
 
-
-@dataclass
-class SACConfig(common.RunConfig):
-    """SAC's hyper-parameters, CleanRL's defaults; the run's own settings are in RunConfig."""
-
-    buffer_size: int = 1_000_000
-    """the replay memory buffer size"""
-    gamma: float = 0.99
-    """the discount factor gamma"""
-    tau: float = 0.005
-    """target smoothing coefficient"""
-    batch_size: int = 256
-    """the batch size of samples from the replay memory"""
-    learning_starts: int = 5_000
-    """timestep to start learning (uniform random actions before)"""
-    policy_lr: float = 3e-4
-    """the learning rate of the policy network optimizer"""
-    q_lr: float = 1e-3
-    """the learning rate of the Q network optimizer"""
-    policy_frequency: int = 2
-    """the frequency of training the policy (delayed)"""
-    target_network_frequency: int = 1
-    """the frequency of updates of the target networks"""
-    alpha: float = 0.2
-    """entropy regularization coefficient (the starting value when autotuned)"""
-    autotune: bool = True
-    """automatic tuning of the entropy coefficient"""
 
 
 class SoftQNetwork(nn.Module):
@@ -111,7 +85,7 @@ class Actor(nn.Module):
         arithmetic. The views stay current: optimizers and ``load_state_dict`` work in place.
         """
         (w1, b1), (w2, b2), (w_mean, b_mean), (w_std, b_std) = (
-            common.numpy_layer(layer) for layer in (self.fc1, self.fc2, self.fc_mean, self.fc_logstd))
+            torch_utils.numpy_layer(layer) for layer in (self.fc1, self.fc2, self.fc_mean, self.fc_logstd))
         scale, bias = self.action_scale.numpy(), self.action_bias.numpy()
 
         def features(obs: np.ndarray) -> np.ndarray:
@@ -175,14 +149,14 @@ def update_alpha(actor: Actor, log_alpha: torch.Tensor, optimizer: torch.optim.O
 def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: bool = False,
           teacher: Callable[[np.ndarray], np.ndarray] | None = None) -> Path:
     """Train, writing the run's files to ``config.out``; returns the path of the final model."""
-    common.set_up_torch(config)
+    torch_utils.set_up_torch(config)
     device = torch.device(config.device)
-    files = common.RunFiles(config.out, config, "sac", resume)
+    files = run_files.RunFiles(config.out, config, "sac", resume)
     np_rng = np.random.default_rng(config.seed)
     torch.manual_seed(config.seed)
     sample_generator = torch.Generator().manual_seed(config.seed)
 
-    env = common.make_train_env(config, dataset, teacher)
+    env = envs.make_train_env(config, dataset, teacher)
     space = env.action_space
     assert isinstance(space, gym.spaces.Box), "SAC needs a continuous (Box) action space"
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))
@@ -193,8 +167,8 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
     actor = Actor(obs_dim, act_dim, low, high).to(device)
     qf1, qf2 = SoftQNetwork(obs_dim, act_dim), SoftQNetwork(obs_dim, act_dim)
     critics, critics_target = CriticEnsemble([qf1, qf2]).to(device), CriticEnsemble([qf1, qf2]).to(device)
-    q_optimizer = common.adam(critics.parameters(), config.q_lr)
-    actor_optimizer = common.adam(actor.parameters(), config.policy_lr)
+    q_optimizer = torch_utils.adam(critics.parameters(), config.q_lr)
+    actor_optimizer = torch_utils.adam(actor.parameters(), config.policy_lr)
     modules: dict[str, Any] = {"actor": actor, "critics": critics, "critics_target": critics_target,
                                "q_optimizer": q_optimizer, "actor_optimizer": actor_optimizer}  # fmt: skip
 
@@ -208,7 +182,7 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
         modules["a_optimizer"] = a_optimizer
 
     # Sized by buffer_size alone (numpy allocates lazily), so a run extended on resume keeps it.
-    buffer = common.ReplayBuffer(config.buffer_size, obs_dim, act_dim, config.device)
+    buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, config.device)
 
     def act(obs: np.ndarray) -> np.ndarray:  # the deterministic action, for evaluation
         with torch.no_grad():
@@ -222,24 +196,24 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
         act, explore = actor.numpy_forward()
 
     def model(step: int) -> dict:  # the model file's contents
-        return {**common.model_header("sac", config, obs_dim, act_dim, low, high, step),
+        return {**checkpoint.model_header("sac", config, obs_dim, act_dim, low, high, step),
                 "actor": actor.state_dict(), "qf1": critics.member_state_dict(0), "qf2": critics.member_state_dict(1)}
 
-    checkpointer = common.Checkpointer(files, modules, np_rng, sample_generator, buffer,
+    checkpointer = checkpoint.Checkpointer(files.dir.checkpoint, modules, np_rng, sample_generator, buffer,
                                        extra=lambda: {"log_alpha": log_alpha.detach().cpu()})  # fmt: skip
-    start, wall_before, obs, extra = common.start_run(files, checkpointer, env, config.seed, resume)
+    start, wall_before, obs, extra = run_files.start_run(files, checkpointer, env, config.seed, resume)
     if extra is not None:
         with torch.no_grad():
             log_alpha.copy_(extra["log_alpha"])
         if config.autotune:
             alpha = log_alpha.exp().detach()
-    progress = common.Progress(config.total_timesteps, start, f"sac {config.method} {config.env_id}", config.progress)
-    evaluations = common.Evaluations(files, config, act, env, progress, model)
-    clock = common.now() - wall_before  # now() - clock: the run's wall time, across resumes
+    progress = run_files.Progress(config.total_timesteps, start, f"sac {config.method} {config.env_id}", config.progress)
+    evaluations = evaluation.Evaluations(files, config, act, env, progress, model)
+    clock = run_files.now() - wall_before  # now() - clock: the run's wall time, across resumes
     for global_step in range(start, config.total_timesteps):
-        evaluations(global_step, common.now() - clock)
+        evaluations(global_step, run_files.now() - clock)
         if global_step % config.checkpoint_every == 0 and global_step > start:
-            checkpointer.save(global_step, common.now() - clock, env, obs)
+            checkpointer.save(global_step, run_files.now() - clock, env, obs)
 
         if global_step < config.learning_starts:
             action = np_rng.uniform(low, high).astype(np.float32)
@@ -262,14 +236,14 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
                     if config.autotune:
                         alpha = update_alpha(actor, log_alpha, a_optimizer, batch["obs"], target_entropy)
             if global_step % config.target_network_frequency == 0:
-                common.polyak_update([(critics, critics_target)], config.tau)
+                torch_utils.polyak_update([(critics, critics_target)], config.tau)
             if global_step % 1000 == 0:
                 files.scalar("losses/qf_loss", qf_loss.item(), global_step)
                 files.scalar("losses/alpha", alpha.item(), global_step)
         progress.steps_done(global_step + 1, files)
 
     total = config.total_timesteps
-    return common.finish_run(files, evaluations, checkpointer, progress, env, total, common.now() - clock, obs,
+    return run_files.finish_run(files, evaluations, checkpointer, progress, env, total, run_files.now() - clock, obs,
                              model(total))
 
 

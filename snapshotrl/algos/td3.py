@@ -5,14 +5,13 @@ differences are about gymnasium 1.x and the protocol, not the algorithm: one env
 directly (no vector-env autoreset to get wrong); truncated episodes bootstrap (only
 `terminated` stops the target); evaluation on a separate, unchanged env with the
 deterministic action; checkpoints that resume the run exactly where it stopped. S3RL and its
-ablations change only how the training env is built (`common.make_train_env`), never this file.
+ablations change only how the training env is built (`envs.make_train_env`), never this file.
 
     python -m snapshotrl.algos.td3 --env-id Hopper-v4 --total-timesteps 1000000 --out runs/td3
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -22,39 +21,12 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from snapshotrl.algos import common
+from snapshotrl.algos import checkpoint, envs, evaluation, run_files, torch_utils
+from snapshotrl.algos.buffer import ReplayBuffer
+from snapshotrl.algos.config import TD3Config
 from snapshotrl.algos.ensemble import CriticEnsemble
 from snapshotrl.dataset import SnapshotDataset
 
-
-@dataclass
-class TD3Config(common.RunConfig):
-    """TD3's hyper-parameters, CleanRL's defaults; the run's own settings are in RunConfig."""
-
-    learning_rate: float = 3e-4
-    """the learning rate of both optimizers"""
-    buffer_size: int = 1_000_000
-    """the replay memory buffer size"""
-    gamma: float = 0.99
-    """the discount factor gamma"""
-    tau: float = 0.005
-    """target smoothing coefficient"""
-    batch_size: int = 256
-    """the batch size of samples from the replay memory"""
-    policy_noise: float = 0.2
-    """the scale of policy noise (target policy smoothing)"""
-    exploration_noise: float = 0.1
-    """the scale of exploration noise"""
-    learning_starts: int = 25_000
-    """timestep to start learning (uniform random actions before)"""
-    policy_frequency: int = 2
-    """the frequency of training the policy (delayed)"""
-    noise_clip: float = 0.5
-    """noise clip parameter of the target policy smoothing regularization"""
-    init_from: str = ""
-    """fine-tune the actor and critics of this TD3 model.pt (same env): targets start as copies,
-    optimizers and replay buffer fresh, and the learning_starts steps act with the loaded actor
-    and exploration noise instead of at random"""
 
 
 class QNetwork(nn.Module):
@@ -100,7 +72,7 @@ class Actor(nn.Module):
         arithmetic. The views stay current: optimizers and ``load_state_dict`` write the
         weights in place.
         """
-        (w1, b1), (w2, b2), (w3, b3) = (common.numpy_layer(layer) for layer in (self.fc1, self.fc2, self.fc_mu))
+        (w1, b1), (w2, b2), (w3, b3) = (torch_utils.numpy_layer(layer) for layer in (self.fc1, self.fc2, self.fc_mu))
         scale, bias = self.action_scale.numpy(), self.action_bias.numpy()
 
         def forward(obs: np.ndarray) -> np.ndarray:
@@ -142,14 +114,14 @@ def update_actor(actor: Actor, critics: CriticEnsemble, optimizer: torch.optim.O
 def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: bool = False,
           teacher: Callable[[np.ndarray], np.ndarray] | None = None) -> Path:
     """Train, writing the run's files to ``config.out``; returns the path of the final model."""
-    common.set_up_torch(config)
+    torch_utils.set_up_torch(config)
     device = torch.device(config.device)
-    files = common.RunFiles(config.out, config, "td3", resume)
+    files = run_files.RunFiles(config.out, config, "td3", resume)
     np_rng = np.random.default_rng(config.seed)
     torch.manual_seed(config.seed)
     sample_generator = torch.Generator().manual_seed(config.seed)
 
-    env = common.make_train_env(config, dataset, teacher)
+    env = envs.make_train_env(config, dataset, teacher)
     space = env.action_space
     assert isinstance(space, gym.spaces.Box), "TD3 needs a continuous (Box) action space"
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))
@@ -162,16 +134,16 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
     actor_target = Actor(obs_dim, act_dim, low, high)
     init_steps, trained_from = 0, ""
     if config.init_from:
-        init_steps, trained_from = common.load_initial_networks(config.init_from, "td3", config,
+        init_steps, trained_from = checkpoint.load_initial_networks(config.init_from, "td3", config,
                                                                 {"actor": actor, "qf1": qf1, "qf2": qf2})
     actor_target.load_state_dict(actor.state_dict())
     actor, actor_target = actor.to(device), actor_target.to(device)
     critics = CriticEnsemble([qf1, qf2]).to(device)
     critics_target = CriticEnsemble([qf1, qf2]).to(device)
-    q_optimizer = common.adam(critics.parameters(), config.learning_rate)
-    actor_optimizer = common.adam(actor.parameters(), config.learning_rate)
+    q_optimizer = torch_utils.adam(critics.parameters(), config.learning_rate)
+    actor_optimizer = torch_utils.adam(actor.parameters(), config.learning_rate)
     # Sized by buffer_size alone (numpy allocates lazily), so a run extended on resume keeps it.
-    buffer = common.ReplayBuffer(config.buffer_size, obs_dim, act_dim, config.device)
+    buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, config.device)
     action_scale = actor.action_scale.cpu().numpy()
 
     def act(obs: np.ndarray) -> np.ndarray:  # the deterministic action, for acting and evaluation
@@ -182,20 +154,20 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
         act = actor.numpy_forward()  # the same action without torch's per-call overhead
 
     def model(step: int) -> dict:  # the model file's contents, critics in CleanRL's layout
-        return {**common.model_header("td3", config, obs_dim, act_dim, low, high, init_steps + step, trained_from),
+        return {**checkpoint.model_header("td3", config, obs_dim, act_dim, low, high, init_steps + step, trained_from),
                 "actor": actor.state_dict(), "qf1": critics.member_state_dict(0), "qf2": critics.member_state_dict(1)}
 
     modules = {"actor": actor, "critics": critics, "actor_target": actor_target, "critics_target": critics_target,
                "q_optimizer": q_optimizer, "actor_optimizer": actor_optimizer}  # fmt: skip
-    checkpointer = common.Checkpointer(files, modules, np_rng, sample_generator, buffer)
-    start, wall_before, obs, _ = common.start_run(files, checkpointer, env, config.seed, resume)
-    progress = common.Progress(config.total_timesteps, start, f"td3 {config.method} {config.env_id}", config.progress)
-    evaluations = common.Evaluations(files, config, act, env, progress, model)
-    clock = common.now() - wall_before  # now() - clock: the run's wall time, across resumes
+    checkpointer = checkpoint.Checkpointer(files.dir.checkpoint, modules, np_rng, sample_generator, buffer)
+    start, wall_before, obs, _ = run_files.start_run(files, checkpointer, env, config.seed, resume)
+    progress = run_files.Progress(config.total_timesteps, start, f"td3 {config.method} {config.env_id}", config.progress)
+    evaluations = evaluation.Evaluations(files, config, act, env, progress, model)
+    clock = run_files.now() - wall_before  # now() - clock: the run's wall time, across resumes
     for global_step in range(start, config.total_timesteps):
-        evaluations(global_step, common.now() - clock)
+        evaluations(global_step, run_files.now() - clock)
         if global_step % config.checkpoint_every == 0 and global_step > start:
-            checkpointer.save(global_step, common.now() - clock, env, obs)
+            checkpointer.save(global_step, run_files.now() - clock, env, obs)
 
         if global_step < config.learning_starts and not config.init_from:
             action = np_rng.uniform(low, high).astype(np.float32)
@@ -215,7 +187,7 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
             qf_loss = update_critics(critics, critics_target, actor_target, q_optimizer, batch, config)
             if global_step % config.policy_frequency == 0:
                 actor_loss = update_actor(actor, critics, actor_optimizer, batch)
-                common.polyak_update([(actor, actor_target), (critics, critics_target)], config.tau)
+                torch_utils.polyak_update([(actor, actor_target), (critics, critics_target)], config.tau)
                 if global_step % 1000 < config.policy_frequency:  # .item() syncs: rarely
                     files.scalar("losses/actor_loss", actor_loss.item(), global_step)
             if global_step % 1000 == 0:
@@ -223,7 +195,7 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
         progress.steps_done(global_step + 1, files)
 
     total = config.total_timesteps
-    return common.finish_run(files, evaluations, checkpointer, progress, env, total, common.now() - clock, obs,
+    return run_files.finish_run(files, evaluations, checkpointer, progress, env, total, run_files.now() - clock, obs,
                              model(total))
 
 

@@ -1,0 +1,50 @@
+"""The envs of a run: the unchanged env, and the training env the method builds around it."""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+
+from snapshotrl.dataset import SnapshotDataset
+from snapshotrl.wrappers import JumpStart, SnapshotReset, method_settings
+
+METHOD_WRAPPERS = (SnapshotReset, JumpStart)  # what make_train_env may put around the env
+
+
+def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> gym.Env:
+    """The unchanged env, with episode statistics (inside any SnapshotReset put around it)."""
+    return gym.wrappers.RecordEpisodeStatistics(gym.make(env_id, **(env_kwargs or {})))
+
+
+def make_train_env(config: Any, dataset: SnapshotDataset | None,
+                   teacher: Callable[[np.ndarray], np.ndarray] | None = None) -> gym.Env:  # fmt: skip
+    """The training env of ``config.method``: the method only changes how this env is built.
+
+    ``dataset`` is the teacher's snapshots (the snapshot methods), ``teacher`` its policy (jsrl).
+    """
+    env = make_env(config.env_id, config.env_kwargs)
+    settings = method_settings(config.method, config.clusters, config.truncate)
+    if settings is None:
+        return env
+    if settings.get("jump_start"):
+        if teacher is None:
+            raise ValueError(f"method {config.method!r} needs a teacher policy")
+        return JumpStart(env, teacher, horizon=config.jsrl_horizon or None, stages=config.jsrl_stages,
+                         phase_steps=config.phase_steps)  # fmt: skip
+    if settings["snapshots"] and dataset is None:
+        raise ValueError(f"method {config.method!r} needs a snapshot dataset")
+    return SnapshotReset(
+        env,
+        dataset if settings["snapshots"] else None,
+        clusters=settings["clusters"],
+        truncate=settings["truncate"],
+        phase_steps=config.phase_steps,
+        seed=config.seed,
+    )
+
+
+def method_wrapper(env: gym.Env) -> SnapshotReset | JumpStart | None:
+    """The method's wrapper of a training env, if it has one."""
+    return env if isinstance(env, METHOD_WRAPPERS) else None

@@ -1,0 +1,69 @@
+"""Evaluation, as the paper measures it: deterministic episodes on a separate, unchanged env
+(never through SnapshotReset), every ``eval_every`` steps and at step 0."""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+
+from .checkpoint import save_atomic
+from .envs import make_env
+
+
+def evaluate(policy: Callable[[np.ndarray], np.ndarray], env: gym.Env, episodes: int, seed: int):
+    """Returns and lengths of ``episodes`` deterministic episodes, reset with seeds seed, seed+1..."""
+    returns, lengths = [], []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        total, length, done = 0.0, 0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            total += float(reward)
+            length += 1
+            done = terminated or truncated
+        returns.append(total)
+        lengths.append(length)
+    return np.array(returns), np.array(lengths)
+
+
+class Evaluations:
+    """Evaluation every ``eval_every`` steps on the unchanged env, each step at most once.
+
+    With ``model`` (step -> the model file's contents), the model of the best evaluation so
+    far is kept in ``best_model.pt``: off-policy learners on Hopper and Walker2d often score
+    far lower at the end of a run than at their best, and a teacher is wanted at its best.
+    """
+
+    def __init__(self, files: Any, config: Any, policy: Callable[[np.ndarray], np.ndarray], train_env: gym.Env,
+                 progress: Any, model: Callable[[int], dict[str, Any]] | None = None) -> None:  # fmt: skip
+        self.files, self.config, self.policy = files, config, policy
+        self.env = make_env(config.env_id, config.env_kwargs)  # never through SnapshotReset
+        self.train_env, self.progress, self.model = train_env, progress, model
+        done = files.dir.evaluated_returns()  # after a resume: only those up to the checkpoint
+        self.done = set(done)
+        self.best = max(done.values(), default=-np.inf)
+
+    def __call__(self, step: int, wall_time: float, final: bool = False) -> None:
+        """Evaluate at multiples of ``eval_every``, and at the run's end (``final``) whatever
+        its length, so that a run shorter than ``eval_every`` is still scored. A run extended
+        later keeps that evaluation at its old end (off the grid, if the end was); the report
+        compares runs on the steps they all share."""
+        if (step % self.config.eval_every and not final) or step in self.done:
+            return
+        # The seeds depend on the step only, so a resumed run evaluates exactly as a whole one.
+        returns, lengths = evaluate(self.policy, self.env, self.config.eval_episodes,
+                                    seed=self.config.seed + 10_000 + step)  # fmt: skip
+        in_phase = bool(getattr(self.train_env, "in_phase", False))
+        self.files.log_evaluation(step, returns, lengths, wall_time, in_phase)
+        self.done.add(step)
+        self.progress.last_eval = float(returns.mean())
+        if self.model is not None and returns.mean() > self.best:
+            self.best = float(returns.mean())
+            selected = (f"the best of the run's evaluations ({self.config.eval_episodes} episodes every "
+                        f"{self.config.eval_every} steps): {self.best:.1f} at step {step} of the run")  # fmt: skip
+            save_atomic({**self.model(step), "selected": selected}, self.files.dir.best_model)
+
+    def close(self) -> None:
+        self.env.close()

@@ -1,0 +1,171 @@
+"""A run's life on disk, from the trainer's side: open its directory, log, start or resume, finish.
+
+What the directory holds and the rules about it are ``snapshotrl.runs``'s; this module adds
+what needs torch or a terminal: versions, TensorBoard scalars, the progress bar, and the
+start and end of a training loop.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import snapshotrl
+from snapshotrl.runs import RunDir, refuse_resume
+
+from .checkpoint import Checkpointer, save_atomic
+from .config import record
+
+
+def versions() -> dict[str, str]:
+    """The versions a run is made with, and the commit of the package's source."""
+    import mujoco
+
+    return {
+        "snapshotrl": snapshotrl.__version__,
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "gymnasium": gym.__version__,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "machine": platform.machine(),
+        "snapshotrl_commit": git_commit(),
+    }
+
+
+def git_commit() -> str:
+    """The commit of the package's source when it is a git checkout ("+dirty" with local changes),
+    else "": which code made a run, beyond the version number."""
+    source = Path(snapshotrl.__file__).resolve().parent.parent
+    if not (source / ".git").exists():  # an installed package, not a checkout
+        return ""
+    git = ["git", "-C", str(source)]
+    try:
+        commit = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True)
+        dirty = subprocess.run([*git, "status", "--porcelain", "--untracked-files=no", "--", "snapshotrl"],
+                               capture_output=True, text=True, timeout=10)  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return commit.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
+class RunFiles:
+    """A run's directory opened for training: locked, its config.json and versions.json
+    written (a resume checked against the config on disk), TensorBoard scalars on the way."""
+
+    def __init__(self, out: str | os.PathLike, config: Any, algorithm: str, resume: bool) -> None:
+        self.dir = RunDir(out)
+        self.total_timesteps = int(config.total_timesteps)
+        if self.dir.exists() and not resume:
+            raise FileExistsError(f"{self.dir.root} already holds a run; pass --resume to continue it "
+                                  "or choose another --out")  # fmt: skip
+        self._lock = self.dir.lock()
+        wanted = record(config, algorithm)
+        previous = self.dir.read_config() if resume else None
+        if previous is not None:
+            refuse_resume(self.dir, previous, wanted, type(config))
+        self.dir.mark_going_on()
+        self.dir.write_config(wanted)
+        self.dir.record_versions(versions(), resumed=resume and self.dir.checkpoint.exists())
+        self.writer = None
+
+    def open_writer(self, start: int) -> None:
+        """TensorBoard from step ``start`` on: what an earlier start logged after it is purged."""
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:  # TensorBoard is optional: the CSV is the record
+            return
+        self.writer = SummaryWriter(str(self.dir.tensorboard), purge_step=start if start else None)
+
+    def log_evaluation(self, step: int, returns: np.ndarray, lengths: np.ndarray, wall_time: float,
+                       in_phase: bool) -> None:  # fmt: skip
+        self.dir.append_evaluation(step, returns, lengths, wall_time, in_phase)
+        self.scalar("eval/return_mean", float(returns.mean()), step)
+
+    def log_episode(self, info: dict[str, Any], step: int) -> None:
+        """Training returns: real episodes and phase episodes (SnapshotReset's) apart."""
+        if "episode" in info:
+            self.scalar("charts/episodic_return", float(info["episode"]["r"]), step)
+        if "phase_episode" in info:
+            self.scalar("charts/phase_episodic_return", float(info["phase_episode"]["r"]), step)
+
+    def scalar(self, name: str, value: float, step: int) -> None:
+        if self.writer is not None:
+            self.writer.add_scalar(name, value, step)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+        if self._lock is not None:
+            self._lock.close()  # releases the lock
+            self._lock = None
+
+
+class Progress:
+    """A tqdm bar with SPS and the latest evaluation on a terminal; SPS in TensorBoard."""
+
+    def __init__(self, total: int, initial: int, label: str, enabled: bool) -> None:
+        self.initial, self.shown, self.started = initial, initial, time.perf_counter()
+        self.bar = None
+        if enabled and sys.stderr.isatty():
+            try:
+                from tqdm.auto import tqdm
+
+                self.bar = tqdm(total=total, initial=initial, desc=label, unit="step", smoothing=0.05)
+            except ImportError:
+                pass
+        self.last_eval = float("nan")
+
+    def steps_done(self, steps: int, files: RunFiles, every: int = 100) -> None:
+        """Call with the number of steps taken so far; acts every ``every`` of them."""
+        if steps - self.shown < every and steps % every:
+            return
+        sps = (steps - self.initial) / max(time.perf_counter() - self.started, 1e-9)
+        if self.bar is not None:
+            self.bar.update(steps - self.shown)
+            self.bar.set_postfix(eval=f"{self.last_eval:.0f}", sps=f"{sps:.0f}", refresh=False)
+        self.shown = steps
+        files.scalar("charts/SPS", sps, steps)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def now() -> float:
+    return time.perf_counter()
+
+
+def start_run(files: RunFiles, checkpointer: Checkpointer, env: gym.Env, seed: int, resume: bool):
+    """(first step, wall time so far, observation, extra): fresh, or from the checkpoint."""
+    if resume and checkpointer.exists():
+        step, wall_time, obs, extra = checkpointer.load(env)
+        files.dir.drop_evaluations_after(step)
+        files.open_writer(step)
+        return step, wall_time, obs, extra
+    if resume:
+        files.dir.drop_evaluations_after(-1)
+    files.open_writer(0)
+    obs, _ = env.reset(seed=seed)
+    return 0, 0.0, obs, None
+
+
+def finish_run(files: RunFiles, evaluations: Any, checkpointer: Checkpointer, progress: Progress, env: gym.Env,
+               step: int, wall_time: float, obs: np.ndarray, model: dict[str, Any]) -> Path:  # fmt: skip
+    """The last evaluation and checkpoint, the model file; everything closed. Returns the model's path."""
+    evaluations(step, wall_time, final=True)
+    checkpointer.save(step, wall_time, env, obs)
+    save_atomic(model, files.dir.model)
+    files.dir.mark_done(step, files.total_timesteps)
+    for closable in (progress, evaluations, files, env):
+        closable.close()
+    return files.dir.model

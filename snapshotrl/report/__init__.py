@@ -1,0 +1,77 @@
+"""Reports: how much faster does a method learn than the baseline, and how sure are we?
+
+``snapshotrl report results/reproduction --out report`` reads every run directory under the
+given folders (``config.json`` + ``evaluations.csv``, as ``snapshotrl train`` and ``snapshotrl
+sweep`` write them) and writes ``report/report.md`` with its tables and PNG figures.
+
+* **Normalised score** per env: ``(return - random) / (teacher - random)``, where ``random`` is
+  the mean return of uniformly random actions (100 episodes, measured once and stored in
+  ``reference_scores.json``) and ``teacher`` the score on the card of the env's built-in
+  teacher (10 deterministic episodes). 0 is random play, 1 is the teacher.
+* **A run's score at a step** is its evaluation there (the mean of its deterministic episodes);
+  its **final score** is the mean of its evaluations in the last 10% of its steps (275k-300k
+  of a 300k run: 6 evaluations), because TD3's score swings from one evaluation to the next.
+* **Aggregates** over envs and seeds: Mean and IQM (interquartile mean) with 95% stratified
+  bootstrap confidence intervals, and the probability that a method's run beats a baseline run
+  on the same env (``rliable``, Agarwal et al. 2021).
+* **Sample-efficiency ratio**: the steps the baseline needs to reach a score divided by the
+  steps the method needs, at the baseline's final score and at half of it, on the curves
+  averaged over seeds (and over envs for the aggregate) and smoothed over 5 evaluations; with a
+  95% bootstrap interval over seeds. ``>1``: the method gets there sooner. A method that never
+  reaches the score gets ``<`` the ratio it would have at its last step. (A method that ends at
+  the baseline's level, give or take noise, may or may not reach it exactly: read the ratio at
+  50% too, and the curves.)
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Sequence
+
+from ..errors import MissingDependencyError
+from .figures import draw_figures
+from .markdown import _versions_section, algo_section, header_section
+from .scores import Run, Variant, build_scores, find_runs, normalise, reference_scores
+from .stats import bootstrap_ratio, final_score, interval_estimates, iqm, probability_of_improvement, sample_efficiency_ratio, smooth, steps_to_reach
+
+# Also here for the code and tests that import them from snapshotrl.report, as from the module it was.
+from .figures import PAPER_NAMES, legend_panels, paper_curves, plot_ablation, plot_aggregate, plot_curves, plot_env_curves, plot_parameter, read_curve  # noqa: F401
+from .markdown import _fmt, _paper_comparison, _ratio_text  # noqa: F401
+from .scores import HEADLINE, RANDOM_EPISODES, Scores, _variant_order, measure_random_return, teacher_return  # noqa: F401
+from .stats import FINAL_FRACTION, MIN_SEEDS_FOR_A_VERDICT, SMOOTH  # noqa: F401
+
+__all__ = ["Run", "Variant", "find_runs", "reference_scores", "normalise", "iqm", "final_score", "smooth",
+           "interval_estimates", "probability_of_improvement", "sample_efficiency_ratio", "steps_to_reach",
+           "bootstrap_ratio", "write_report"]
+
+
+def write_report(roots: Sequence[str | Path], out: str | Path, *, baseline: str = "baseline", reps: int = 2000,
+                 paper: bool = True, references_path: str | Path | None = None, command: str = "") -> Path:  # fmt: skip
+    """Read the runs under ``roots``, write ``out/report.md`` and its figures; returns its path."""
+    try:
+        import matplotlib  # noqa: F401
+        import rliable  # noqa: F401
+    except ImportError:
+        raise MissingDependencyError("snapshotrl report needs rliable and matplotlib: pip install 'snapshotrl[experiments]'") from None
+    out = Path(out)
+    runs = find_runs(roots)
+    if not runs:
+        raise ValueError(f"no runs (config.json + evaluations.csv) under {', '.join(map(str, roots))}")
+    variants = sorted({r.variant for r in runs})
+    if baseline != "baseline" and baseline not in variants:  # asked for by name: a typo, most likely
+        raise ValueError(f"no {baseline!r} runs to compare with; the variants here: {', '.join(variants)}")
+    out.mkdir(parents=True, exist_ok=True)
+    references = reference_scores({r.env_id for r in runs}, references_path or out / "reference_scores.json")
+    md = header_section(runs, roots, references, reps=reps, command=command)
+    headline: dict[str, Any] = {}
+    for algo in sorted({r.algo for r in runs if r.finished}):
+        scores = build_scores(runs, references, algo)
+        figures = draw_figures(scores, references, out, baseline=baseline, reps=reps, paper=paper)
+        section, numbers = algo_section(scores, figures, baseline=baseline, reps=reps, paper=paper)
+        md += section
+        headline.update(numbers)
+    md += ["## Versions", "", *_versions_section(runs), ""]
+    (out / "report.md").write_text("\n".join(md))
+    (out / "headline.json").write_text(json.dumps(headline, indent=2) + "\n")
+    return out / "report.md"

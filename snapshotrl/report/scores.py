@@ -1,0 +1,312 @@
+"""From runs on disk to score matrices: runs, their variants, the references that normalise them."""
+
+from __future__ import annotations
+
+import json
+import re
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Sequence
+
+import numpy as np
+
+from ..builtin import builtin_teachers
+from ..runs import RunDir
+from ..sweep import variant_tag
+from ..wrappers import METHODS
+from .stats import final_score
+
+RANDOM_EPISODES = 100
+HEADLINE = ("baseline", "s3rl", "jsrl", "srl")  # the untagged methods of the main figures, in this order
+
+
+# --------------------------------------------------------------------------------------
+# Runs on disk
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A method and the settings that tell its runs from the method's other runs.
+
+    Two variants are the same when their method and parts are; ``settings`` says what each
+    part stands for (``{"clusters": 3}`` for ``K3``; ``"teacher"``, ``"snapshots"`` for a
+    teacher or dataset other than the built-in one).
+
+    >>> Variant("s3rl").name, Variant("s3rl", ("K3", "T50"), {"clusters": 3, "truncate": 50}).name
+    ('s3rl', 's3rl [K3, T50]')
+    >>> Variant("s3rl", ("K3",), {"clusters": 3}).varies_only("clusters"), Variant("s3rl").varies_only("clusters")
+    (True, True)
+    """
+
+    method: str
+    parts: tuple[str, ...] = ()  # the parts of its variant tag that tell it apart, e.g. ("K3", "T50")
+    settings: dict[str, Any] = field(default_factory=dict, compare=False)  # setting -> value, one per part
+
+    @property
+    def name(self) -> str:
+        """What figures and tables call it (``s3rl``, ``s3rl [K3]``, ``s3rl [K3, T50]``)."""
+        return self.method + (f" [{', '.join(self.parts)}]" if self.parts else "")
+
+    def varies_only(self, *settings: str) -> bool:
+        """Whether nothing but ``settings`` (or nothing at all) tells it from its method's defaults."""
+        return len(self.settings) == len(self.parts) and all(k in settings for k in self.settings)
+
+
+@dataclass
+class Run:
+    """One run: what it was (from config.json and its directory's name) and its evaluations."""
+
+    path: Path
+    env_id: str
+    algo: str
+    method: str
+    seed: int
+    tag: str  # the sweep's variant tag ("" for defaults), e.g. "K3__T50"
+    config: dict[str, Any]
+    steps: np.ndarray
+    returns: np.ndarray  # mean return of each evaluation
+    sources: dict[str, Any] = field(default_factory=dict)
+    finished: bool = False  # it got to its total_timesteps (done.json; see RunDir.finished)
+
+    # What tells it from the other runs of its method (find_runs sets it; by default: nothing).
+    kind: Variant | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind is None:
+            self.kind = Variant(self.method)
+
+    @property
+    def variant(self) -> str:
+        """Its variant's name: what figures and tables call it (``s3rl``, ``s3rl [K3]``)."""
+        return self.kind.name
+
+
+def _tag_parts(tag: str) -> list[str]:
+    return [part for part in tag.split("__") if part]  # variant_tag joins its parts with "__"
+
+
+def _settings_of_parts(algo: str, settings: dict[str, Any], teacher: str | None, snapshots: str | None
+                       ) -> dict[str, tuple[str, Any]]:  # fmt: skip
+    """Each part of a run's variant tag -> the (setting, value) it stands for: variant_tag, asked
+    about one setting at a time, says which part is whose."""
+    alone = {k: settings[k] for k in ("method", "env_id") if k in settings}
+    parts: dict[str, tuple[str, Any]] = {}
+    for key, value in settings.items():
+        for part in _tag_parts(variant_tag(algo, {**alone, key: value})):
+            parts[part] = (key, value)
+    for part in _tag_parts(variant_tag(algo, alone, teacher=teacher)):
+        parts[part] = ("teacher", teacher)
+    for part in _tag_parts(variant_tag(algo, alone, snapshots=snapshots)):
+        parts[part] = ("snapshots", snapshots)
+    return parts
+
+
+def _read_run(run_dir: RunDir, config: dict[str, Any]) -> tuple[Run, dict[str, tuple[str, Any]]]:
+    """The run in ``run_dir``, and what each part of its tag stands for."""
+    steps, returns, _ = run_dir.curve()
+    sources = run_dir.read_sources()
+    # The variant comes from what the run *is* (its config), not from its directory's name.
+    settings = {k: v for k, v in config.items() if k != "algorithm"}
+    teacher, snapshots = sources.get("requested_teacher", sources.get("teacher")), sources.get("snapshots")
+    tag = variant_tag(config["algorithm"], settings, teacher, snapshots)
+    run = Run(run_dir.root, config["env_id"], config["algorithm"], config["method"], int(config["seed"]), tag, config,
+              np.array(steps, dtype=np.int64), np.array(returns, dtype=float), sources, run_dir.finished())  # fmt: skip
+    return run, _settings_of_parts(config["algorithm"], settings, teacher, snapshots)
+
+
+def _runs_under(root: Path) -> Iterator[tuple[Run, dict[str, tuple[str, Any]]]]:
+    if not root.exists():
+        raise FileNotFoundError(f"no runs folder at {root}")
+    for config_path in sorted(root.rglob("config.json")):
+        run_dir = RunDir(config_path.parent)
+        if not run_dir.evaluations.exists():
+            continue
+        config = run_dir.read_config()
+        if config is None:
+            raise ValueError(f"{config_path} cannot be read as a JSON object")
+        if "algorithm" not in config or "method" not in config or config.get("init_from"):
+            continue  # a teacher's (fine-tuning) run, or not one of ours
+        yield _read_run(run_dir, config)
+
+
+def find_runs(roots: Iterable[str | Path]) -> list[Run]:
+    """Every run directory under ``roots`` (a directory with config.json and evaluations.csv)."""
+    found = [found for root in roots for found in _runs_under(Path(root))]
+    # Settings every run of a method shares (say, a 50k-step phase throughout) tell no run apart:
+    # they are left out of its variant (and listed in the report's table of runs).
+    by_method: dict[tuple[str, str], list[tuple[Run, dict[str, tuple[str, Any]]]]] = defaultdict(list)
+    for run, parts in found:
+        by_method[(run.algo, run.method)].append((run, parts))
+    for group in by_method.values():
+        common = set.intersection(*(set(_tag_parts(run.tag)) for run, _ in group))
+        for run, parts in group:
+            label = tuple(p for p in _tag_parts(run.tag) if p not in common)
+            run.kind = Variant(run.method, label, dict(parts[p] for p in label if p in parts))
+    runs = [run for run, _ in found]
+    seen: dict[tuple, Path] = {}
+    for run in runs:
+        key = (run.algo, run.env_id, run.kind, run.seed)
+        if key in seen:
+            raise ValueError(f"{seen[key]} and {run.path} are the same run ({run.variant}, {run.env_id}, seed "
+                             f"{run.seed}): report one of them")  # fmt: skip
+        seen[key] = run.path
+    return runs
+
+
+def _variant_order(variants: Iterable[Variant]) -> list[Variant]:
+    """By method (in METHODS' order), then by name with its numbers read as numbers."""
+    rank = {m: i for i, m in enumerate(METHODS)}
+
+    def numbers_as_numbers(name: str) -> list[tuple[int, Any]]:  # "s3rl [K2]" before "s3rl [K10]"
+        return [(1, float(part)) if i % 2 else (0, part) for i, part in enumerate(re.split(r"(\d+(?:\.\d+)?)", name))]
+
+    return sorted(variants, key=lambda v: (rank.get(v.method, len(rank)), numbers_as_numbers(v.name)))
+
+
+# --------------------------------------------------------------------------------------
+# Normalisation
+
+
+def measure_random_return(env_id: str, episodes: int = RANDOM_EPISODES, seed: int = 0) -> float:
+    """Mean return of uniformly random actions over ``episodes`` episodes (seeds seed, seed+1, ...)."""
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    env.action_space.seed(seed)
+    total = 0.0
+    for episode in range(episodes):
+        env.reset(seed=seed + episode)
+        done = False
+        while not done:
+            _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+            total += float(reward)
+            done = terminated or truncated
+    return total / episodes
+
+
+def teacher_return(env_id: str) -> float:
+    """The score on the card of the env's built-in teacher."""
+    from ..builtin import builtin_card
+
+    card = builtin_card(env_id)
+    if card is None and env_id not in builtin_teachers():
+        raise ValueError(f"no built-in teacher for {env_id} to normalise with: give its teacher's return in a "
+                         f'--references file ({{"{env_id}": {{"teacher": ...}}}})') from None
+    if not card or "eval_return_mean" not in card:
+        raise ValueError(f"the built-in teacher of {env_id} has no card with a score")
+    return float(card["eval_return_mean"])
+
+
+def reference_scores(env_ids: Iterable[str], path: str | Path | None = None) -> dict[str, dict[str, Any]]:
+    """``{env: {"random": r, "teacher": t, ...}}``: read from ``path`` where it has them, measured
+    (random) or read from the built-in teacher's card (teacher) where not, and written back."""
+    stored: dict[str, dict[str, Any]] = {}
+    if path is not None and Path(path).exists():
+        stored = json.loads(Path(path).read_text())
+    changed = False
+    for env_id in sorted(set(env_ids)):
+        entry = stored.setdefault(env_id, {})
+        if "random" not in entry:
+            entry["random"] = measure_random_return(env_id)
+            entry["random_how"] = f"mean of {RANDOM_EPISODES} episodes of uniform random actions, seeds 0-{RANDOM_EPISODES - 1}"
+            changed = True
+        if "teacher" not in entry:
+            entry["teacher"] = teacher_return(env_id)
+            entry["teacher_how"] = "the built-in teacher's card: 10 deterministic episodes, seeds 0-9"
+            changed = True
+        if entry["teacher"] == entry["random"]:
+            raise ValueError(f"{env_id}: the teacher's and random returns are equal; cannot normalise")
+    if changed and path is not None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(stored, indent=2) + "\n")
+    return stored
+
+
+def normalise(returns: np.ndarray, random: float, teacher: float) -> np.ndarray:
+    """(return - random) / (teacher - random).
+
+    >>> normalise(np.array([10.0, 55.0, 100.0]), random=10.0, teacher=100.0)
+    array([0. , 0.5, 1. ])
+    """
+    return (np.asarray(returns, dtype=float) - random) / (teacher - random)
+
+
+# --------------------------------------------------------------------------------------
+# From runs to score matrices
+
+
+@dataclass
+class Scores:
+    """The normalised curves of one algorithm's variants, on a common step grid.
+
+    Its tables are keyed by the variants' names; ``variants`` gives the Variant of each name.
+    """
+
+    algo: str
+    steps: np.ndarray
+    curves: dict[str, dict[str, np.ndarray]]  # variant -> env -> (seeds, steps), normalised
+    raw: dict[str, dict[str, np.ndarray]]  # the same, in returns
+    runs: dict[str, dict[str, list[Run]]]  # variant -> env -> its runs, in seed order
+    too_short: list[Run] = field(default_factory=list)  # finished, but under half the longest: left out
+    variants: dict[str, Variant] = field(default_factory=dict)  # name -> its Variant
+
+    def envs(self, *variants: str) -> list[str]:
+        """The envs every one of ``variants`` has runs on."""
+        common = None
+        for variant in variants:
+            have = set(self.curves.get(variant, {}))
+            common = have if common is None else common & have
+        return sorted(common or ())
+
+    def matrix(self, variant: str, envs: Sequence[str], final: bool = False) -> np.ndarray:
+        """``(runs, tasks, steps)`` (or ``(runs, tasks)`` of final scores), with as many runs
+        per env as the env with the fewest (rliable's bootstrap needs a full matrix)."""
+        n = min(len(self.curves[variant][env]) for env in envs)
+        m = np.stack([self.curves[variant][env][:n] for env in envs], axis=1)
+        if final:
+            return np.apply_along_axis(lambda c: final_score(self.steps, c), 2, m)
+        return m
+
+    def ordered(self) -> list[str]:
+        """The names of its variants, by method and then by their settings (see _variant_order)."""
+        return [v.name for v in _variant_order(self.variants.values())]
+
+    def untagged(self, methods: Sequence[str]) -> list[str]:
+        """The names of the variants that are ``methods`` at their defaults, in that order."""
+        names = {variant: name for name, variant in self.variants.items()}
+        return [names[Variant(m)] for m in methods if Variant(m) in names]
+
+
+def build_scores(runs: list[Run], references: dict[str, dict[str, Any]], algo: str) -> Scores:
+    """Group ``algo``'s finished runs by variant and env, on the steps they all have."""
+    mine = [r for r in runs if r.algo == algo and r.finished]
+    if not mine:
+        raise ValueError(f"no finished {algo} runs")
+    # Runs of other lengths are cut to the shortest (said in the report), but a run under half
+    # the longest (a smoke test left in the folder, say) is left out rather than cutting all.
+    longest = max(int(r.steps[-1]) for r in mine)
+    too_short = [r for r in mine if int(r.steps[-1]) < longest / 2]
+    mine = [r for r in mine if int(r.steps[-1]) >= longest / 2]
+    last = min(int(r.steps[-1]) for r in mine)
+    # The evaluation steps all runs have: runs evaluated on other grids are compared where they
+    # were all evaluated, not on values interpolated between evaluations.
+    common = set.intersection(*(set(r.steps[r.steps <= last].tolist()) for r in mine))
+    if len(common) < 2:
+        raise ValueError(f"the finished {algo} runs have fewer than two evaluation steps in common "
+                         f"(evaluated every {sorted({int(r.config.get('eval_every', 0)) for r in mine})} steps): "
+                         "report runs evaluated on the same steps")  # fmt: skip
+    grid = np.array(sorted(common))
+    curves: dict[str, dict[str, list[np.ndarray]]] = defaultdict(lambda: defaultdict(list))
+    raw: dict[str, dict[str, list[np.ndarray]]] = defaultdict(lambda: defaultdict(list))
+    grouped: dict[str, dict[str, list[Run]]] = defaultdict(lambda: defaultdict(list))
+    variants: dict[str, Variant] = {}
+    for run in sorted(mine, key=lambda r: (r.variant, r.env_id, r.seed)):
+        returns = np.interp(grid, run.steps, run.returns)
+        ref = references[run.env_id]
+        raw[run.variant][run.env_id].append(returns)
+        curves[run.variant][run.env_id].append(normalise(returns, ref["random"], ref["teacher"]))
+        grouped[run.variant][run.env_id].append(run)
+        variants.setdefault(run.variant, run.kind)
+    stack = lambda d: {v: {e: np.stack(c) for e, c in envs.items()} for v, envs in d.items()}  # noqa: E731
+    return Scores(algo, grid, stack(curves), stack(raw), {v: dict(e) for v, e in grouped.items()}, too_short, variants)

@@ -1,0 +1,183 @@
+"""The statistics of reports: IQM, bootstrap intervals, P(improvement), sample-efficiency ratios."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import warnings
+
+import numpy as np
+
+FINAL_FRACTION = 0.1  # the final score averages the evaluations of the last 10% of the steps
+SMOOTH = 5  # evaluations in the running mean for the sample-efficiency ratio
+MIN_SEEDS_FOR_A_VERDICT = 3  # below this, a bootstrap interval is little more than the seeds' range
+
+
+def iqm(scores: np.ndarray, axis: int | None = None) -> np.ndarray:
+    """Interquartile mean: the mean of the middle 50% (25% trimmed from each end).
+
+    >>> float(iqm(np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 100.0])))
+    3.5
+    """
+    from scipy.stats import trim_mean
+
+    return trim_mean(scores, proportiontocut=0.25, axis=axis)
+
+
+AGGREGATES = {
+    "Mean": lambda scores: np.mean(scores.reshape(-1, *scores.shape[2:]), axis=0),
+    "IQM": lambda scores: iqm(scores.reshape(-1, *scores.shape[2:]), axis=0),
+}
+
+
+@contextlib.contextmanager
+def _seeded(seed: int):
+    """rliable 1.2 draws its bootstrap resamples from numpy's global RNG (not from the
+    random_state it is given): seed that for reproducible intervals, and put it back after.
+    (arch, under rliable, also warns that RandomState is deprecated: quiet.)"""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            yield
+    finally:
+        np.random.set_state(state)
+
+
+def interval_estimates(scores: dict[str, np.ndarray], reps: int = 2000, seed: int = 0
+                       ) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]]:  # fmt: skip
+    """``{method: {"Mean"|"IQM": (point, low, high)}}`` with 95% stratified bootstrap intervals.
+
+    ``scores[method]`` is ``(runs, tasks)`` (final scores) or ``(runs, tasks, steps)`` (curves);
+    the bootstrap resamples runs within each task (rliable's ``StratifiedBootstrap``).
+    """
+    from rliable import library as rly
+
+    out: dict[str, dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    for method, matrix in scores.items():
+        out[method] = {}
+        for name, func in AGGREGATES.items():
+            with _seeded(seed):
+                point, interval = rly.get_interval_estimates(
+                    {method: matrix}, lambda m, f=func: np.atleast_1d(f(m)), reps=reps,
+                    random_state=np.random.RandomState(seed))  # fmt: skip
+            out[method][name] = (np.atleast_1d(point[method]), interval[method][0], interval[method][1])
+    return out
+
+
+def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = 2000, seed: int = 0
+                               ) -> tuple[float, float, float]:  # fmt: skip
+    """P(X > Y): the chance that a run of X beats a run of Y on the same task (ties count half),
+    averaged over tasks, with a 95% bootstrap interval. ``x``, ``y``: ``(runs, tasks)``.
+
+    >>> round(probability_of_improvement(np.full((3, 2), 2.0), np.full((3, 2), 1.0))[0], 3)
+    1.0
+    """
+    from rliable import library as rly
+    from rliable import metrics
+
+    with _seeded(seed):
+        point, interval = rly.get_interval_estimates({"pair": [x, y]}, metrics.probability_of_improvement,
+                                                     reps=reps, random_state=np.random.RandomState(seed))  # fmt: skip
+    low, high = np.ravel(interval["pair"])
+    return float(np.ravel(point["pair"])[0]), float(low), float(high)
+
+
+def smooth(curve: np.ndarray, window: int = SMOOTH) -> np.ndarray:
+    """Trailing running mean (the first points average what there is so far).
+
+    >>> smooth(np.array([0.0, 2.0, 4.0, 6.0]), window=2)
+    array([0., 1., 3., 5.])
+    """
+    curve = np.asarray(curve, dtype=float)  # (a cumulative sum would round 1.0 to 0.99999...)
+    return np.array([curve[max(0, i - window + 1) : i + 1].mean() for i in range(len(curve))])
+
+
+def steps_to_reach(steps: np.ndarray, curve: np.ndarray, target: float) -> float:
+    """The first step at which ``curve`` is >= ``target`` (``inf`` if it never is)."""
+    reached = np.flatnonzero(np.asarray(curve) >= target)
+    return float(steps[reached[0]]) if len(reached) else math.inf
+
+
+def sample_efficiency_ratio(steps: np.ndarray, baseline: np.ndarray, method: np.ndarray,
+                            fraction: float = 1.0, window: int = SMOOTH) -> dict[str, float]:  # fmt: skip
+    """Steps the baseline needs to reach ``fraction`` of its final score / steps the method needs.
+
+    ``baseline``, ``method``: mean curves at ``steps``. The final score is the mean of the last
+    10% of the baseline's curve; both curves are smoothed over ``window`` evaluations before
+    looking for the first step at the target. If the method never reaches it, ``ratio`` is an
+    upper bound (``bound="<"``): what it would be had the method reached it right after its last
+    step. A target at or below the curves' start (step 0) counts as reached at the first
+    evaluation after 0, so the ratio stays finite.
+
+    >>> steps = np.arange(0, 301, 10)
+    >>> slow, fast = np.minimum(steps / 200, 1.0), np.minimum(steps / 100, 1.0)
+    >>> r = sample_efficiency_ratio(steps, slow, fast, window=1)
+    >>> r["baseline_steps"], r["method_steps"], r["ratio"]
+    (200.0, 100.0, 2.0)
+    >>> sample_efficiency_ratio(steps, slow, fast, fraction=0.5, window=1)["ratio"]
+    2.0
+    """
+    steps = np.asarray(steps)
+    target = fraction * final_score(steps, baseline)
+    b, m = smooth(baseline, window), smooth(method, window)
+    first = steps[1] if len(steps) > 1 else steps[0]  # step 0 is the untrained network
+    # The baseline has its final score at its last step by definition, even where smoothing
+    # keeps its curve a hair below it.
+    baseline_steps = min(max(steps_to_reach(steps, b, target), first), float(steps[-1]))
+    method_steps = max(steps_to_reach(steps, m, target), first)
+    bound = "="
+    if math.isinf(method_steps):
+        method_steps, bound = float(steps[-1] + (steps[-1] - steps[-2] if len(steps) > 1 else 1)), "<"
+    return {"target": target, "baseline_steps": float(baseline_steps), "method_steps": float(method_steps),
+            "ratio": float(baseline_steps / method_steps), "bound": bound}  # fmt: skip
+
+
+def final_score(steps: np.ndarray, curve: np.ndarray) -> float:
+    """The mean of the last 10% of a curve's evaluations (at least one).
+
+    >>> final_score(np.arange(0, 201, 10), np.arange(21.0))  # the evaluations at 190 and 200
+    19.5
+    """
+    last = max(1, int(math.ceil(FINAL_FRACTION * (len(steps) - 1))))
+    return float(np.mean(np.asarray(curve)[-last:]))
+
+
+def bootstrap_ratio(steps: np.ndarray, baseline: np.ndarray, method: np.ndarray, fraction: float,
+                    reps: int = 1000, seed: int = 0) -> tuple[float, float, float]:  # fmt: skip
+    """95% interval of the aggregate sample-efficiency ratio, resampling seeds within each env,
+    and the fraction of resamples in which the method never reached the score (their ratios
+    are upper bounds).
+
+    ``baseline``, ``method``: ``(runs, tasks, steps)`` normalised curves.
+    """
+    rng = np.random.default_rng(seed)
+    values, bounds = [], 0
+    for _ in range(reps):
+        b = np.stack([baseline[rng.integers(0, len(baseline), len(baseline)), t] for t in range(baseline.shape[1])], 1)
+        m = np.stack([method[rng.integers(0, len(method), len(method)), t] for t in range(method.shape[1])], 1)
+        ratio = sample_efficiency_ratio(steps, b.mean((0, 1)), m.mean((0, 1)), fraction)
+        values.append(ratio["ratio"])
+        bounds += ratio["bound"] == "<"
+    low, high = np.quantile(values, [0.025, 0.975], method="inverted_cdf")
+    return float(low), float(high), bounds / reps
+
+
+def mean_ci(matrix: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean over runs (axis 0) and a 95% percentile-bootstrap interval of it."""
+    rng = np.random.default_rng(seed)
+    n = len(matrix)
+    if n == 1:
+        return matrix[0], matrix[0], matrix[0]
+    means = np.stack([matrix[rng.integers(0, n, n)].mean(0) for _ in range(reps)])
+    low, high = np.quantile(means, [0.025, 0.975], axis=0)
+    return matrix.mean(0), low, high
+
+
+def difference_ci(x: np.ndarray, y: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """Mean(x) - mean(y) of two sets of final scores, with a 95% bootstrap interval over runs."""
+    rng = np.random.default_rng(seed)
+    diffs = [x[rng.integers(0, len(x), len(x))].mean() - y[rng.integers(0, len(y), len(y))].mean() for _ in range(reps)]
+    low, high = np.quantile(diffs, [0.025, 0.975])
+    return float(x.mean() - y.mean()), float(low), float(high)

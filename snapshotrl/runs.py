@@ -1,0 +1,269 @@
+"""The run directory: what a run's folder holds, and every rule about it (no torch needed).
+
+``snapshotrl train``, the algorithms, sweeps, reports and teacher export all read and write
+runs through this module::
+
+    OUT/<env>__<algo>__<method>__seed<seed>[__<tag>]/
+        config.json       the algorithm and every setting (see algos/config.py), no machine paths
+        versions.json     package versions and the commit the run started with (+ its resumes)
+        evaluations.csv   one row per evaluation, appended and fsynced as it is made
+        sources.json      the teacher or dataset it learned from (snapshot methods, jsrl)
+        snapshots.npz     the dataset it trained with (snapshot methods)
+        checkpoint.pt     everything needed to resume exactly (algos/checkpoint.py)
+        model.pt          the model at the last step; best_model.pt: at its best evaluation
+        done.json         written last, when the run got to its total_timesteps
+        tb/               TensorBoard scalars
+        .lock             held while a process trains here
+
+Files are replaced atomically (written beside, then renamed), so a run killed at any moment
+leaves each file whole; only the last row of ``evaluations.csv`` can be torn, and readers drop
+it (a resume redoes it).
+
+>>> import tempfile
+>>> run = RunDir(tempfile.mkdtemp())
+>>> run.append_evaluation(0, [1.0, 3.0], [10, 12], wall_time=0.5, in_phase=True)
+>>> with open(run.evaluations, "a") as f: _ = f.write("5000,2.0")   # a row torn by a kill
+>>> run.evaluated_returns()
+{0: 2.0}
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .algos.config import EXECUTION, defaults, extendable, names_of_kind
+
+CONFIG = "config.json"
+VERSIONS = "versions.json"
+EVALUATIONS = "evaluations.csv"
+SOURCES = "sources.json"
+SNAPSHOTS = "snapshots.npz"
+CHECKPOINT = "checkpoint.pt"
+MODEL = "model.pt"
+BEST_MODEL = "best_model.pt"
+DONE = "done.json"
+TENSORBOARD = "tb"
+LOCK = ".lock"
+
+EVAL_COLUMNS = ["step", "return_mean", "return_std", "episode_lengths", "returns", "wall_time", "in_phase"]
+
+
+def run_name(env_id: str, algo: str, method: str, seed: int, tag: str = "") -> str:
+    """A run's directory name; a namespaced env id (``phys2d/Pendulum-v0``) stays one folder.
+
+    >>> run_name("Hopper-v4", "td3", "s3rl", 1, tag="K3")
+    'Hopper-v4__td3__s3rl__seed1__K3'
+    """
+    return f"{env_id.replace('/', '-')}__{algo}__{method}__seed{seed}" + (f"__{tag}" if tag else "")
+
+
+def write_atomic(path: str | os.PathLike, data: str | bytes) -> None:
+    """Replace ``path`` with ``data`` in one step: a reader sees the old file or the new one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    if isinstance(data, bytes):
+        tmp.write_bytes(data)
+    else:
+        tmp.write_text(data)
+    os.replace(tmp, path)
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        value = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
+class RunDir:
+    """The files of one run (see the module's docstring); creating one touches nothing on disk."""
+
+    def __init__(self, root: str | os.PathLike) -> None:
+        self.root = Path(root)
+        self.config = self.root / CONFIG
+        self.versions = self.root / VERSIONS
+        self.evaluations = self.root / EVALUATIONS
+        self.sources = self.root / SOURCES
+        self.snapshots = self.root / SNAPSHOTS
+        self.checkpoint = self.root / CHECKPOINT
+        self.model = self.root / MODEL
+        self.best_model = self.root / BEST_MODEL
+        self.done = self.root / DONE
+        self.tensorboard = self.root / TENSORBOARD
+
+    def __repr__(self) -> str:
+        return f"RunDir({str(self.root)!r})"
+
+    # config.json, sources.json, versions.json, done.json
+
+    def exists(self) -> bool:
+        """Whether a run was started here (it has a config.json)."""
+        return self.config.exists()
+
+    def read_config(self) -> dict[str, Any] | None:
+        """The run's config.json (None if there is none or it cannot be read)."""
+        return _read_json(self.config)
+
+    def write_config(self, record: dict[str, Any]) -> None:
+        self.root.mkdir(parents=True, exist_ok=True)
+        write_atomic(self.config, json.dumps(record, indent=2, default=str))
+
+    def read_sources(self) -> dict[str, Any]:
+        return _read_json(self.sources) or {}
+
+    def write_sources(self, record: dict[str, Any]) -> None:
+        self.root.mkdir(parents=True, exist_ok=True)
+        write_atomic(self.sources, json.dumps(record, indent=2))
+
+    def record_versions(self, now: dict[str, str], resumed: bool) -> None:
+        """versions.json keeps the versions a run started with. A resume under other versions (a
+        newer commit, say) is added to its "resumed_with" list, so no part of its provenance is lost."""
+        record = (_read_json(self.versions) if resumed else None) or now
+        started = {k: v for k, v in record.items() if k != "resumed_with"}
+        if now != started and now not in record.get("resumed_with", []):
+            record.setdefault("resumed_with", []).append(now)
+        write_atomic(self.versions, json.dumps(record, indent=2))
+
+    def mark_done(self, steps: int, total_timesteps: int) -> None:
+        """Written last by a run that got to its end."""
+        write_atomic(self.done, json.dumps({"steps": int(steps), "total_timesteps": int(total_timesteps)}))
+
+    def mark_going_on(self) -> None:
+        """A run that goes on (resumed, extended) is not finished until it gets to its new end."""
+        self.done.unlink(missing_ok=True)
+
+    def finished(self) -> bool:
+        """Whether the run got to the end of its ``total_timesteps``.
+
+        ``done.json`` says so. Runs without one (made before it existed, or a results folder
+        without its ``*.pt`` files, as in a clone of this repo) count as finished when their last
+        evaluation is at ``total_timesteps``: their record is whole, and there would be nothing to
+        resume from.
+        """
+        config = self.read_config()
+        if config is None:
+            return False
+        total = int(config.get("total_timesteps", -1))
+        if self.done.exists():
+            done = _read_json(self.done)
+            return done is not None and int(done.get("total_timesteps", -2)) == total
+        rows = self.read_evaluations()
+        return bool(rows) and int(rows[-1]["step"]) >= total
+
+    # evaluations.csv
+
+    def read_evaluations(self) -> list[dict[str, str]]:
+        """The rows of evaluations.csv (as text), without a last row torn by a kill mid-write."""
+        if not self.evaluations.exists():
+            return []
+        with self.evaluations.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+        if rows and not _whole(rows[-1]):
+            rows.pop()
+        for row in rows:
+            if not _whole(row):
+                raise ValueError(f"{self.evaluations} has a broken row (step {row.get('step')!r}) before its last")
+        return rows
+
+    def evaluated_returns(self) -> dict[int, float]:
+        """Mean evaluation return by step."""
+        return {int(row["step"]): float(row["return_mean"]) for row in self.read_evaluations()}
+
+    def curve(self) -> tuple[list[int], list[float], list[float]]:
+        """(steps, mean returns, standard deviations of the episodes) of the evaluations."""
+        rows = self.read_evaluations()
+        return ([int(r["step"]) for r in rows], [float(r["return_mean"]) for r in rows],
+                [float(r["return_std"]) for r in rows])  # fmt: skip
+
+    def append_evaluation(self, step: int, returns: Sequence[float], lengths: Sequence[int], wall_time: float,
+                          in_phase: bool) -> None:  # fmt: skip
+        """One row, on disk (fsynced) before this returns."""
+        returns = np.asarray(returns, dtype=float)
+        mean, std = returns.mean(), returns.std()
+        new = not self.evaluations.exists()
+        self.root.mkdir(parents=True, exist_ok=True)
+        with self.evaluations.open("a", newline="") as f:
+            if new:
+                f.write(",".join(EVAL_COLUMNS) + "\n")
+            f.write(f"{step},{mean:.6f},{std:.6f},{';'.join(map(str, lengths))},"
+                    f"{';'.join(f'{r:.6f}' for r in returns)},{wall_time:.3f},{int(in_phase)}\n")  # fmt: skip
+            f.flush()
+            os.fsync(f.fileno())
+
+    def drop_evaluations_after(self, step: int) -> None:
+        """Forget evaluations newer than the checkpoint being resumed (and a torn last row):
+        they will be redone."""
+        if not self.evaluations.exists():
+            return
+        rows = [row for row in self.read_evaluations() if int(row["step"]) <= step]
+        text = ",".join(EVAL_COLUMNS) + "\n" + "".join(",".join(row[c] for c in EVAL_COLUMNS) + "\n" for row in rows)
+        write_atomic(self.evaluations, text)
+
+    # the lock
+
+    def lock(self):
+        """Hold ``.lock`` while this process trains here, so that a second process (a sweep
+        started twice, a stray --resume) fails at once instead of writing into the same files.
+        A POSIX record lock: the OS drops it when the process dies, so a killed run never leaves
+        a stale lock. Returns the handle to close (which releases it), or None where there is
+        no such lock (not POSIX)."""
+        try:
+            import fcntl
+        except ImportError:
+            return None
+        self.root.mkdir(parents=True, exist_ok=True)
+        handle = open(self.root / LOCK, "a+")
+        try:
+            fcntl.lockf(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            raise FileExistsError(f"{self.root} is being trained by another process right now") from None
+        return handle
+
+
+def _whole(row: dict[str, str | None]) -> bool:
+    """Whether a CSV row has all its columns and a parsable step and return."""
+    if any(row.get(c) in (None, "") for c in ("step", "return_mean", "in_phase")) or None in row:
+        return False
+    try:
+        int(row["step"]), float(row["return_mean"])
+    except ValueError:
+        return False
+    return True
+
+
+def conflicting_settings(previous: dict[str, Any], wanted: dict[str, Any], config: Any) -> list[str]:
+    """The settings in which a run on disk (its config.json, ``previous``) differs from the run
+    ``wanted`` (a config.json record of ``config``'s class): those a resume may not change.
+
+    Execution settings (device, threads, ...) may differ; total_timesteps may grow where the
+    algorithm allows (TD3, SAC; PPO's schedules span it) but never shrink, since the run's
+    record may be past the new end. A setting added to the package after the run started is no
+    change if it has its default.
+    """
+    base = defaults(config)
+    may_differ = names_of_kind(config, EXECUTION) | ({"total_timesteps"} if extendable(config) else set())
+    differ = [k for k, v in wanted.items() if k not in may_differ and previous.get(k, base.get(k)) != v]
+    if extendable(config) and wanted.get("total_timesteps", 0) < previous.get("total_timesteps", 0):
+        differ.append("total_timesteps")
+    return sorted(differ)
+
+
+def refuse_resume(run: RunDir, previous: dict[str, Any], wanted: dict[str, Any], config: Any) -> None:
+    """Raise the one-line error for a resume of ``run`` with settings it may not take."""
+    differ = conflicting_settings(previous, wanted, config)
+    if differ == ["total_timesteps"] and extendable(config):
+        before, after = int(previous["total_timesteps"]), int(wanted["total_timesteps"])
+        # Its evaluations and checkpoint may already be past the new end: a shorter run would
+        # keep them, and a later longer one would train those steps twice.
+        raise ValueError(f"cannot shorten {run.root} from {before:,} to {after:,} steps: a run can be extended, "
+                         "not shortened (the report compares runs over the steps all of them have)")  # fmt: skip
+    if differ:
+        raise ValueError(f"cannot resume {run.root} with other settings: {differ} differ")

@@ -1,0 +1,58 @@
+"""Copy finished runs into a results folder, as they are committed: no bulk, no machine paths.
+
+    python tools/add_runs.py RUNS_FOLDER RESULTS_FOLDER [--all]
+
+For each finished run directory under RUNS_FOLDER (a sweep's ``out``, say, in a worktree at a
+fixed commit), copies what results/ keeps (config.json, versions.json, evaluations.csv,
+done.json, sources.json, snapshots.npz) into RESULTS_FOLDER/<run name>, and appends the run's
+lines of RUNS_FOLDER/sweep_log.jsonl to RESULTS_FOLDER/sweep_log.jsonl. config.json files
+written before snapshotrl stopped recording the output path lose their ``"out"`` entry (the
+machine's path). A run already in RESULTS_FOLDER is left alone. Prints what it copied.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from snapshotrl.runs import CONFIG, DONE, EVALUATIONS, SNAPSHOTS, SOURCES, VERSIONS, RunDir  # noqa: E402
+
+KEPT = (CONFIG, VERSIONS, EVALUATIONS, DONE, SOURCES, SNAPSHOTS)
+
+
+def strip_machine_paths(config_path: Path) -> None:
+    config = json.loads(config_path.read_text())
+    if config.pop("out", None) is not None:
+        config_path.write_text(json.dumps(config, indent=2, default=str))
+
+
+def main(source: Path, target: Path) -> int:
+    target.mkdir(parents=True, exist_ok=True)
+    log = source / "sweep_log.jsonl"
+    lines = log.read_text().splitlines() if log.exists() else []
+    copied = []
+    for config in sorted(source.glob(f"*/{CONFIG}")):
+        run = RunDir(config.parent)
+        name = run.root.name
+        if not run.finished() or (target / name).exists():
+            continue
+        (target / name).mkdir()
+        for file in KEPT:
+            if (run.root / file).exists():
+                shutil.copy2(run.root / file, target / name / file)
+        strip_machine_paths(target / name / CONFIG)
+        with (target / "sweep_log.jsonl").open("a") as f:
+            f.writelines(line + "\n" for line in lines if json.loads(line).get("name") == name)
+        copied.append(name)
+    print("\n".join(copied) or "nothing new")
+    return 0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        sys.exit(__doc__)
+    sys.exit(main(Path(sys.argv[1]), Path(sys.argv[2])))

@@ -38,14 +38,25 @@ def checkout(commit: str) -> Path:
         return ROOT
     path = Path(tempfile.gettempdir()) / f"snapshotrl-identical-{commit}"
     if not path.exists():
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(path), commit], check=True,
-                       stdout=subprocess.DEVNULL)  # fmt: skip
+        subprocess.run(
+            ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(path), commit],
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
     return path
 
 
 def settings(algo: str, env: str, method: str, seed: int, steps: int) -> dict:
-    values = {"env_id": env, "method": method, "seed": seed, "total_timesteps": steps, "threads": 1,
-              "progress": False, "phase_steps": steps // 2, "eval_every": max(steps // 10, 1)}  # fmt: skip
+    values = {
+        "env_id": env,
+        "method": method,
+        "seed": seed,
+        "total_timesteps": steps,
+        "threads": 1,
+        "progress": False,
+        "phase_steps": steps // 2,
+        "eval_every": max(steps // 10, 1),
+    }
     if algo in ("td3", "sac"):
         values["learning_starts"] = steps // 10
     return values
@@ -67,9 +78,15 @@ def rows(path: Path) -> list[dict[str, str]]:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--reference", required=True, help="git commit of the code before the change")
-    parser.add_argument("--against", default="WORKTREE", help="commit of the code after it (default: this checkout)")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--reference", required=True, help="git commit of the code before the change"
+    )
+    parser.add_argument(
+        "--against", default="WORKTREE", help="commit of the code after it (default: this checkout)"
+    )
     parser.add_argument("--algo", nargs="+", default=["td3", "sac", "ppo"])
     parser.add_argument("--method", default="s3rl")
     parser.add_argument("--env", default="Hopper-v4")
@@ -87,11 +104,15 @@ def main() -> int:
         before, after = curves
         first = next((i for i, (a, b) in enumerate(zip(before, after)) if a != b), None)
         if first is None and len(before) == len(after):
-            print(f"{algo}: identical ({len(before)} evaluations, {args.reference} vs {args.against})")
+            print(
+                f"{algo}: identical ({len(before)} evaluations, {args.reference} vs {args.against})"
+            )
         else:
             differ += 1
             where = first if first is not None else min(len(before), len(after))
-            print(f"{algo}: DIFFERENT from row {where}: {before[where:where + 1]} vs {after[where:where + 1]}")
+            print(
+                f"{algo}: DIFFERENT from row {where}: {before[where : where + 1]} vs {after[where : where + 1]}"
+            )
     return 1 if differ else 0
 
 

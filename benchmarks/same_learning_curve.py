@@ -33,35 +33,66 @@ ROOT = Path(__file__).resolve().parents[1]
 def reference_checkout(commit: str) -> Path:
     path = Path(tempfile.gettempdir()) / f"snapshotrl-reference-{commit}"
     if not path.exists():
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(path), commit], check=True,
-                       stdout=subprocess.DEVNULL)  # fmt: skip
+        subprocess.run(
+            ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(path), commit],
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
     return path
 
 
-def run(code: Path, algo: str, env: str, seed: int, steps: int, out: Path, precision: str | None) -> Path:
+def run(
+    code: Path, algo: str, env: str, seed: int, steps: int, out: Path, precision: str | None
+) -> Path:
     out = out.resolve()  # the run's working directory is its code's checkout
     if (out / "model.pt").exists():
         return out
-    command = [sys.executable, "-W", "ignore", "-m", f"snapshotrl.algos.{algo}", "--env-id", env, "--seed",
-               str(seed), "--total-timesteps", str(steps), "--threads", "1", "--no-progress", "--out", str(out)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-W",
+        "ignore",
+        "-m",
+        f"snapshotrl.algos.{algo}",
+        "--env-id",
+        env,
+        "--seed",
+        str(seed),
+        "--total-timesteps",
+        str(steps),
+        "--threads",
+        "1",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
     if precision is not None:
         command += ["--matmul-precision", precision]
     if (out / "checkpoint.pt").exists():
         command.append("--resume")
     out.parent.mkdir(parents=True, exist_ok=True)
     with open(out.parent / f"{out.name}.log", "w") as log:
-        subprocess.run(command, check=True, cwd=code, env={**os.environ, "PYTHONPATH": str(code)}, stdout=log,
-                       stderr=subprocess.STDOUT)  # fmt: skip
+        subprocess.run(
+            command,
+            check=True,
+            cwd=code,
+            env={**os.environ, "PYTHONPATH": str(code)},
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
     return out
 
 
 def curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     with open(run_dir / "evaluations.csv") as f:
         rows = list(csv.DictReader(f))
-    return np.array([int(r["step"]) for r in rows]), np.array([float(r["return_mean"]) for r in rows])
+    return np.array([int(r["step"]) for r in rows]), np.array(
+        [float(r["return_mean"]) for r in rows]
+    )
 
 
-def bootstrap_band(curves: np.ndarray, rng: np.random.Generator, samples: int = 2000) -> tuple[np.ndarray, np.ndarray]:
+def bootstrap_band(
+    curves: np.ndarray, rng: np.random.Generator, samples: int = 2000
+) -> tuple[np.ndarray, np.ndarray]:
     """95% percentile-bootstrap interval of the mean over seeds, at each step."""
     picks = rng.integers(len(curves), size=(samples, len(curves)))
     means = curves[picks].mean(axis=1)
@@ -70,12 +101,16 @@ def bootstrap_band(curves: np.ndarray, rng: np.random.Generator, samples: int = 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--reference", default="95ddb95", help="git commit of the straightforward code")
+    parser.add_argument(
+        "--reference", default="95ddb95", help="git commit of the straightforward code"
+    )
     parser.add_argument("--algo", default="td3", choices=["td3", "sac", "ppo"])
     parser.add_argument("--env", default="Hopper-v4")
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--steps", type=int, default=100_000)
-    parser.add_argument("--variant", nargs="+", default=["highest"], choices=["highest", "high", "medium"])
+    parser.add_argument(
+        "--variant", nargs="+", default=["highest"], choices=["highest", "high", "medium"]
+    )
     parser.add_argument("--parallel", type=int, default=2)
     parser.add_argument("--out", default="results/performance/same_learning_curve")
     args = parser.parse_args()
@@ -84,9 +119,20 @@ def main() -> None:
     reference = reference_checkout(args.reference)
     jobs = [(reference, "reference", None)] + [(ROOT, f"matmul-{v}", v) for v in args.variant]
     with ThreadPoolExecutor(args.parallel) as pool:
-        futures = {(label, seed): pool.submit(run, code, args.algo, args.env, seed, args.steps,
-                                              out / f"{label}__seed{seed}", precision)
-                   for code, label, precision in jobs for seed in args.seeds}  # fmt: skip
+        futures = {
+            (label, seed): pool.submit(
+                run,
+                code,
+                args.algo,
+                args.env,
+                seed,
+                args.steps,
+                out / f"{label}__seed{seed}",
+                precision,
+            )
+            for code, label, precision in jobs
+            for seed in args.seeds
+        }
         dirs = {key: future.result() for key, future in futures.items()}
 
     import matplotlib
@@ -96,14 +142,22 @@ def main() -> None:
 
     rng = np.random.default_rng(0)
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    summary = {"algo": args.algo, "env": args.env, "seeds": args.seeds, "steps": args.steps,
-               "reference_commit": args.reference, "variants": {}}  # fmt: skip
+    summary = {
+        "algo": args.algo,
+        "env": args.env,
+        "seeds": args.seeds,
+        "steps": args.steps,
+        "reference_commit": args.reference,
+        "variants": {},
+    }
     band = None
     for (_, label, _), color in zip(jobs, ("black", "tab:blue", "tab:orange", "tab:green")):
         steps, _ = curve(dirs[(label, args.seeds[0])])
         curves = np.stack([curve(dirs[(label, seed)])[1] for seed in args.seeds])
         low, high = bootstrap_band(curves, rng)
-        ax.plot(steps, curves.mean(0), color=color, label=f"{label} (mean of {len(args.seeds)} seeds)")
+        ax.plot(
+            steps, curves.mean(0), color=color, label=f"{label} (mean of {len(args.seeds)} seeds)"
+        )
         ax.fill_between(steps, low, high, color=color, alpha=0.15)
         final = curves[:, -5:].mean(1)  # the last five evaluations of each seed
         entry = {"final_mean": float(final.mean()), "final_by_seed": final.round(1).tolist()}
@@ -112,9 +166,11 @@ def main() -> None:
         else:
             inside = (curves.mean(0) >= band[0]) & (curves.mean(0) <= band[1])
             entry["share_of_steps_inside_reference_band"] = float(inside.mean())
-            print(f"{label}: mean curve inside the reference's 95% band at {inside.mean():.0%} of "
-                  f"{len(inside)} evaluation steps; final (last 5 evaluations) {final.mean():.0f} vs "
-                  f"reference {summary['variants']['reference']['final_mean']:.0f}")  # fmt: skip
+            print(
+                f"{label}: mean curve inside the reference's 95% band at {inside.mean():.0%} of "
+                f"{len(inside)} evaluation steps; final (last 5 evaluations) {final.mean():.0f} vs "
+                f"reference {summary['variants']['reference']['final_mean']:.0f}"
+            )
         summary["variants"][label] = entry
     ax.set_xlabel("environment steps")
     ax.set_ylabel("evaluation return")

@@ -78,7 +78,9 @@ def measure(env_id: str, repeats: int) -> dict[str, float | str]:
     # Bytes on disk: a dataset of about 1000 snapshots (random actions, one every 2 steps).
     dataset = snapshotrl.collect(env, lambda o: env.action_space.sample(), episodes=1, every=2)
     episodes = max(1, int(np.ceil(1000 / len(dataset))))
-    dataset = snapshotrl.collect(env, lambda o: env.action_space.sample(), episodes=episodes, every=2)
+    dataset = snapshotrl.collect(
+        env, lambda o: env.action_space.sample(), episodes=episodes, every=2
+    )
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "d.npz")
         dataset.save(path)
@@ -111,8 +113,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2000)
     args = parser.parse_args()
     rows = [measure(env_id, args.repeats) for env_id in args.envs]
-    print(f"snapshotrl {snapshotrl.__version__}, MuJoCo {mujoco.__version__}, gymnasium "
-          f"{gym.__version__}, numpy {np.__version__}, {platform.machine()}, {os.cpu_count()} CPUs")  # fmt: skip
+    print(
+        f"snapshotrl {snapshotrl.__version__}, MuJoCo {mujoco.__version__}, gymnasium "
+        f"{gym.__version__}, numpy {np.__version__}, {platform.machine()}, {os.cpu_count()} CPUs"
+    )
     width = max(len(r["env"]) for r in rows) + 2
     header = ["", *[r["env"] for r in rows]]
     lines = [

@@ -26,8 +26,9 @@ import contextlib
 import tempfile
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 from unittest import mock
 
 import gymnasium as gym
@@ -106,7 +107,6 @@ def time_env_calls(env: gym.Env, clock: Clock, piece: str, open_at: int | None =
     env.step, env.reset = timed_step, timed_reset
 
 
-
 def snapshots_for(env_id: str):
     """A small snapshot dataset of a random linear policy: what a snapshot costs does not depend
     on how good the teacher is."""
@@ -114,20 +114,29 @@ def snapshots_for(env_id: str):
     from snapshotrl.demo import LinearPolicy
 
     env = gym.make(env_id)
-    return snapshotrl.collect(env, LinearPolicy(env), episodes=5, every=5, value_fn=lambda o: float(o[0]), seed=3)
+    return snapshotrl.collect(
+        env, LinearPolicy(env), episodes=5, every=5, value_fn=lambda o: float(o[0]), seed=3
+    )
 
 
 @contextlib.contextmanager
 def instrumented(algo: str, clock: Clock, open_at: int):
     """Timers around the training env, the S3RL wrapper, action selection, updates, evaluation."""
-    from snapshotrl.algos import buffer, envs as env_module, evaluation, ppo, sac, td3, torch_utils
+    from snapshotrl.algos import buffer, evaluation, ppo, sac, td3, torch_utils
+    from snapshotrl.algos import envs as env_module
     from snapshotrl.wrappers import SnapshotReset
 
-    make_env, make_train_env, evaluate = env_module.make_env, env_module.make_train_env, evaluation.evaluate
+    make_env, make_train_env, evaluate = (
+        env_module.make_env,
+        env_module.make_train_env,
+        evaluation.evaluate,
+    )
 
     def timed_make_train_env(config, dataset, *rest):
         envs = []
-        with mock.patch.object(env_module, "make_env", lambda *a, **k: envs.append(make_env(*a, **k)) or envs[-1]):
+        with mock.patch.object(
+            env_module, "make_env", lambda *a, **k: envs.append(make_env(*a, **k)) or envs[-1]
+        ):
             env = make_train_env(config, dataset, *rest)
         if isinstance(env, SnapshotReset):  # the env inside the wrapper is "env"
             time_env_calls(envs[0], clock, "env")
@@ -143,16 +152,31 @@ def instrumented(algo: str, clock: Clock, open_at: int):
         clock.add("evaluation steps", float(lengths.sum()))
         return returns, lengths
 
-    patches = [mock.patch.object(env_module, "make_train_env", timed_make_train_env),
-               mock.patch.object(evaluation, "evaluate", timed_evaluate)]
-    updates = {"td3": (td3, ["update_critics", "update_actor"]), "sac": (sac, ["update_critics", "update_actor", "update_alpha"]),
-               "ppo": (ppo, ["update"])}[algo]  # fmt: skip
+    patches = [
+        mock.patch.object(env_module, "make_train_env", timed_make_train_env),
+        mock.patch.object(evaluation, "evaluate", timed_evaluate),
+    ]
+    updates = {
+        "td3": (td3, ["update_critics", "update_actor"]),
+        "sac": (sac, ["update_critics", "update_actor", "update_alpha"]),
+        "ppo": (ppo, ["update"]),
+    }[algo]
     module, names = updates
-    patches += [mock.patch.object(module, name, clock.timed("updates", getattr(module, name))) for name in names]
+    patches += [
+        mock.patch.object(module, name, clock.timed("updates", getattr(module, name)))
+        for name in names
+    ]
     if algo in ("td3", "sac"):
-        patches.append(mock.patch.object(torch_utils, "polyak_update", clock.timed("updates", torch_utils.polyak_update)))
-        patches.append(mock.patch.object(buffer.ReplayBuffer, "sample",
-                                         clock.timed("updates", buffer.ReplayBuffer.sample)))  # fmt: skip
+        patches.append(
+            mock.patch.object(
+                torch_utils, "polyak_update", clock.timed("updates", torch_utils.polyak_update)
+            )
+        )
+        patches.append(
+            mock.patch.object(
+                buffer.ReplayBuffer, "sample", clock.timed("updates", buffer.ReplayBuffer.sample)
+            )
+        )
     actor_class = {"td3": td3.Actor, "sac": sac.Actor, "ppo": ppo.Agent}[algo]
     numpy_forward = actor_class.numpy_forward
 
@@ -171,17 +195,35 @@ def instrumented(algo: str, clock: Clock, open_at: int):
         yield
 
 
-def run_ours(algo: str, env_id: str, steps: int, method: str, threads: int, device: str, dataset,
-             precision: str, plain_reset: float = 0.0) -> dict[str, Any]:  # fmt: skip
+def run_ours(
+    algo: str,
+    env_id: str,
+    steps: int,
+    method: str,
+    threads: int,
+    device: str,
+    dataset,
+    precision: str,
+    plain_reset: float = 0.0,
+) -> dict[str, Any]:
     """SPS and shares of one run; ``plain_reset``: the seconds of a plain reset (from a baseline run)."""
     from snapshotrl.experiment import algorithm
 
     config_type, train = algorithm(algo)
     clock = Clock()
     with tempfile.TemporaryDirectory() as out:
-        settings = {"env_id": env_id, "method": method, "phase_steps": 10**9, "truncate": 100, "progress": False,
-                    "checkpoint_every": 10**9, "threads": threads, "device": device, "out": str(Path(out) / "run"),
-                    "matmul_precision": precision}
+        settings = {
+            "env_id": env_id,
+            "method": method,
+            "phase_steps": 10**9,
+            "truncate": 100,
+            "progress": False,
+            "checkpoint_every": 10**9,
+            "threads": threads,
+            "device": device,
+            "out": str(Path(out) / "run"),
+            "matmul_precision": precision,
+        }
         if algo == "ppo":
             total, open_at = -(-steps // PPO_ROLLOUT) * PPO_ROLLOUT, 1
         else:
@@ -195,7 +237,9 @@ def run_ours(algo: str, env_id: str, steps: int, method: str, threads: int, devi
         clock.window_end = clock.last_end["updates"]
     timed_steps = total - open_at
     wall = clock.window_end - clock.window_start
-    shares = {piece: clock.in_window(piece) / wall for piece in ("env", "action selection", "updates")}
+    shares = {
+        piece: clock.in_window(piece) / wall for piece in ("env", "action selection", "updates")
+    }
     if method != "baseline":
         # Per step, the wrapper's own time is its step's minus the inner step's. A garbage-collector
         # pause or a scheduler hiccup can land in either; the median keeps them out.
@@ -214,8 +258,12 @@ def run_ours(algo: str, env_id: str, steps: int, method: str, threads: int, devi
     per_eval_step = clock.seconds["evaluation"] / clock.seconds["evaluation steps"]
     eval_seconds, train_seconds = 3 * 1000 * per_eval_step, 5000 / sps
     plain = clock.step_times.get("env reset", []) if method == "baseline" else []
-    return {"sps": sps, "shares": shares, "evaluation": eval_seconds / (eval_seconds + train_seconds),
-            "plain_reset": float(np.median(plain)) if len(plain) else 0.0}
+    return {
+        "sps": sps,
+        "shares": shares,
+        "evaluation": eval_seconds / (eval_seconds + train_seconds),
+        "plain_reset": float(np.median(plain)) if len(plain) else 0.0,
+    }
 
 
 def run_sb3(algo: str, env_id: str, steps: int, device: str, precision: str) -> float:
@@ -240,21 +288,54 @@ def run_sb3(algo: str, env_id: str, steps: int, device: str, precision: str) -> 
     if algo == "ppo":
         total = -(-steps // PPO_ROLLOUT) * PPO_ROLLOUT
         venv = VecNormalize(DummyVecEnv([lambda: gym.make(env_id)]), gamma=0.99)
-        model = PPO("MlpPolicy", venv, learning_rate=3e-4, n_steps=PPO_ROLLOUT, batch_size=64, n_epochs=10,
-                    gamma=0.99, gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5,
-                    policy_kwargs={"net_arch": {"pi": [64, 64], "vf": [64, 64]}, "activation_fn": torch.nn.Tanh},
-                    device=device, seed=1)  # fmt: skip
+        model = PPO(
+            "MlpPolicy",
+            venv,
+            learning_rate=3e-4,
+            n_steps=PPO_ROLLOUT,
+            batch_size=64,
+            n_epochs=10,
+            gamma=0.99,
+            gae_lambda=0.95,
+            clip_range=0.2,
+            ent_coef=0.0,
+            vf_coef=0.5,
+            max_grad_norm=0.5,
+            policy_kwargs={
+                "net_arch": {"pi": [64, 64], "vf": [64, 64]},
+                "activation_fn": torch.nn.Tanh,
+            },
+            device=device,
+            seed=1,
+        )
         start = time.perf_counter()
         model.learn(total)
         return total / (time.perf_counter() - start)
-    common = {"learning_rate": 3e-4, "buffer_size": 1_000_000, "learning_starts": LEARNING_STARTS, "batch_size": 256,
-              "tau": 0.005, "gamma": 0.99, "train_freq": 1, "gradient_steps": 1,
-              "policy_kwargs": {"net_arch": [256, 256]}, "device": device, "seed": 1}  # fmt: skip
+    common = {
+        "learning_rate": 3e-4,
+        "buffer_size": 1_000_000,
+        "learning_starts": LEARNING_STARTS,
+        "batch_size": 256,
+        "tau": 0.005,
+        "gamma": 0.99,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "policy_kwargs": {"net_arch": [256, 256]},
+        "device": device,
+        "seed": 1,
+    }
     if algo == "td3":
         act_dim = env.action_space.shape[0]
         noise = NormalActionNoise(np.zeros(act_dim), 0.1 * np.ones(act_dim) * env.action_space.high)
-        model = TD3("MlpPolicy", env, action_noise=noise, policy_delay=2, target_policy_noise=0.2,
-                    target_noise_clip=0.5, **common)  # fmt: skip
+        model = TD3(
+            "MlpPolicy",
+            env,
+            action_noise=noise,
+            policy_delay=2,
+            target_policy_noise=0.2,
+            target_noise_clip=0.5,
+            **common,
+        )
     else:
         model = SAC("MlpPolicy", env, ent_coef="auto", target_update_interval=1, **common)
     window = Window(LEARNING_STARTS)
@@ -265,12 +346,18 @@ def run_sb3(algo: str, env_id: str, steps: int, device: str, precision: str) -> 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--envs", nargs="+", default=["Hopper-v4", "Humanoid-v4"])
-    parser.add_argument("--algos", nargs="+", default=["td3", "sac", "ppo"], choices=["td3", "sac", "ppo"])
+    parser.add_argument(
+        "--algos", nargs="+", default=["td3", "sac", "ppo"], choices=["td3", "sac", "ppo"]
+    )
     parser.add_argument("--steps", type=int, default=3000, help="timed learning steps per run")
     parser.add_argument("--threads", type=int, default=1, help="torch threads, for both libraries")
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--matmul-precision", default="highest", choices=["highest", "high", "medium"],
-                        help="float32 matrix-product precision, for both libraries (medium: bfloat16 on AMX CPUs)")
+    parser.add_argument(
+        "--matmul-precision",
+        default="highest",
+        choices=["highest", "high", "medium"],
+        help="float32 matrix-product precision, for both libraries (medium: bfloat16 on AMX CPUs)",
+    )
     parser.add_argument("--no-sb3", action="store_true", help="only snapshotrl's runs")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -281,30 +368,48 @@ def main() -> None:
 
     import snapshotrl
 
-    print(f"snapshotrl {snapshotrl.__version__}, Stable-Baselines3 {stable_baselines3.__version__}, torch "
-          f"{torch.__version__}, {platform.machine()}, {torch.get_num_threads()} torch thread(s), device {args.device}, "
-          f"matmul precision {args.matmul_precision}")  # fmt: skip
-    header = (f"{'env':<12} {'algo':<4} {'ours SPS':>9} {'s3rl SPS':>9} {'SB3 SPS':>8} {'ratio':>6} | "
-              f"{'env':>5} {'act':>5} {'update':>6} {'rest':>5} | {'wrapper':>7} {'resets':>7} | {'eval':>5}")  # fmt: skip
+    print(
+        f"snapshotrl {snapshotrl.__version__}, Stable-Baselines3 {stable_baselines3.__version__}, torch "
+        f"{torch.__version__}, {platform.machine()}, {torch.get_num_threads()} torch thread(s), device {args.device}, "
+        f"matmul precision {args.matmul_precision}"
+    )
+    header = (
+        f"{'env':<12} {'algo':<4} {'ours SPS':>9} {'s3rl SPS':>9} {'SB3 SPS':>8} {'ratio':>6} | "
+        f"{'env':>5} {'act':>5} {'update':>6} {'rest':>5} | {'wrapper':>7} {'resets':>7} | {'eval':>5}"
+    )
     print(header, flush=True)
     for env_id in args.envs:
         dataset = snapshots_for(env_id)
         for algo in args.algos:
             run = (algo, env_id, args.steps)
-            ours = run_ours(*run, "baseline", args.threads, args.device, None, args.matmul_precision)
-            s3rl = run_ours(*run, "s3rl", args.threads, args.device, dataset, args.matmul_precision,
-                            ours["plain_reset"])
+            ours = run_ours(
+                *run, "baseline", args.threads, args.device, None, args.matmul_precision
+            )
+            s3rl = run_ours(
+                *run,
+                "s3rl",
+                args.threads,
+                args.device,
+                dataset,
+                args.matmul_precision,
+                ours["plain_reset"],
+            )
             sb3 = float("nan") if args.no_sb3 else run_sb3(*run, args.device, args.matmul_precision)
             shares = ours["shares"]
-            print(f"{env_id:<12} {algo:<4} {ours['sps']:>9.0f} {s3rl['sps']:>9.0f} {sb3:>8.0f} "
-                        f"{ours['sps'] / sb3:>5.2f}x | {shares['env']:>5.1%} {shares['action selection']:>5.1%} "
-                        f"{shares['updates']:>6.1%} {shares['rest']:>5.1%} | {s3rl['shares']['s3rl wrapper']:>7.2%} "
-                  f"{s3rl['shares']['s3rl resets']:>7.2%} | "
-                        f"{ours['evaluation']:>5.1%}", flush=True)  # fmt: skip
-    print("\nratio: ours / SB3 (baseline runs). env, act, update, rest: shares of our baseline run's wall time. "
-          "wrapper: SnapshotReset's own share of the s3rl run's wall time (per step); resets: what its snapshot "
-          "starts cost beyond the plain resets they replace (0: no more). eval: the share 3 evaluation "
-          "episodes of 1,000 steps every 5,000 steps would take.")  # fmt: skip
+            print(
+                f"{env_id:<12} {algo:<4} {ours['sps']:>9.0f} {s3rl['sps']:>9.0f} {sb3:>8.0f} "
+                f"{ours['sps'] / sb3:>5.2f}x | {shares['env']:>5.1%} {shares['action selection']:>5.1%} "
+                f"{shares['updates']:>6.1%} {shares['rest']:>5.1%} | {s3rl['shares']['s3rl wrapper']:>7.2%} "
+                f"{s3rl['shares']['s3rl resets']:>7.2%} | "
+                f"{ours['evaluation']:>5.1%}",
+                flush=True,
+            )
+    print(
+        "\nratio: ours / SB3 (baseline runs). env, act, update, rest: shares of our baseline run's wall time. "
+        "wrapper: SnapshotReset's own share of the s3rl run's wall time (per step); resets: what its snapshot "
+        "starts cost beyond the plain resets they replace (0: no more). eval: the share 3 evaluation "
+        "episodes of 1,000 steps every 5,000 steps would take."
+    )
 
 
 if __name__ == "__main__":

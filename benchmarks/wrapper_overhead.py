@@ -56,14 +56,24 @@ def timed_loop(env: gym.Env, actions: list, inner: gym.Env | None = None) -> dic
     if inner is not None:
         del inner.step
     n = len(actions)
-    return {"step": steps / n, "inner_step": inner_time[0] / n, "reset": resets / max(n_resets, 1),
-            "resets": n_resets, "total": steps + resets}  # fmt: skip
+    return {
+        "step": steps / n,
+        "inner_step": inner_time[0] / n,
+        "reset": resets / max(n_resets, 1),
+        "resets": n_resets,
+        "total": steps + resets,
+    }
 
 
 def measure(env_id: str, n: int) -> dict[str, float]:
     teacher_env = gym.make(env_id)
-    dataset = snapshotrl.collect(teacher_env, LinearPolicy(teacher_env), episodes=10, every=10,
-                                 value_fn=lambda obs: float(np.linalg.norm(obs)))  # fmt: skip
+    dataset = snapshotrl.collect(
+        teacher_env,
+        LinearPolicy(teacher_env),
+        episodes=10,
+        every=10,
+        value_fn=lambda obs: float(np.linalg.norm(obs)),
+    )
     space = teacher_env.action_space
     space.seed(0)
     actions = [space.sample() for _ in range(n)]
@@ -73,11 +83,15 @@ def measure(env_id: str, n: int) -> dict[str, float]:
     bare_runs, after_runs = [], []
     for _ in range(3):
         bare_runs.append(timed_loop(gym.make(env_id), actions))
-        after_runs.append(timed_loop(snapshotrl.SnapshotReset(gym.make(env_id), dataset, phase_steps=0), actions))
+        after_runs.append(
+            timed_loop(snapshotrl.SnapshotReset(gym.make(env_id), dataset, phase_steps=0), actions)
+        )
     bare = min(bare_runs, key=lambda r: r["total"])
     after = min(after_runs, key=lambda r: r["total"])
     inner = gym.make(env_id)
-    phase = timed_loop(snapshotrl.SnapshotReset(inner, dataset, phase_steps=10 * n, seed=0), actions, inner)
+    phase = timed_loop(
+        snapshotrl.SnapshotReset(inner, dataset, phase_steps=10 * n, seed=0), actions, inner
+    )
     own_step = phase["step"] - phase["inner_step"]
     return {
         "env": env_id,
@@ -88,7 +102,8 @@ def measure(env_id: str, n: int) -> dict[str, float]:
         "own_step_pct": 100 * own_step / phase["inner_step"],
         "snapshot_reset_us": phase["reset"] * 1e6,
         "phase_resets": phase["resets"],
-        "phase_total_pct": 100 * (own_step * n + phase["resets"] * max(phase["reset"] - bare["reset"], 0))
+        "phase_total_pct": 100
+        * (own_step * n + phase["resets"] * max(phase["reset"] - bare["reset"], 0))
         / (phase["inner_step"] * n),
         "after_pct": 100 * (after["total"] - bare["total"]) / bare["total"],
     }

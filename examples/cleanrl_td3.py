@@ -22,7 +22,13 @@ from snapshotrl.demo import LinearPolicy
 
 
 def mlp(inputs: int, outputs: int, out=None) -> nn.Sequential:
-    layers = [nn.Linear(inputs, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, outputs)]
+    layers = [
+        nn.Linear(inputs, 256),
+        nn.ReLU(),
+        nn.Linear(256, 256),
+        nn.ReLU(),
+        nn.Linear(256, outputs),
+    ]
     return nn.Sequential(*layers, *([out] if out else []))
 
 
@@ -42,13 +48,21 @@ def main() -> None:
         dataset = snapshotrl.SnapshotDataset.load(args.snapshots)
     else:
         env = gym.make(args.env)
-        dataset = snapshotrl.collect(env, LinearPolicy(env), episodes=10, every=10, seed=args.seed,
-                                     value_fn=lambda obs: float(np.linalg.norm(obs)))  # fmt: skip
+        dataset = snapshotrl.collect(
+            env,
+            LinearPolicy(env),
+            episodes=10,
+            every=10,
+            seed=args.seed,
+            value_fn=lambda obs: float(np.linalg.norm(obs)),
+        )
 
     def make_env():
         env = gym.make(args.env)
         env = gym.wrappers.RecordEpisodeStatistics(env)
-        env = snapshotrl.SnapshotReset(env, dataset, phase_steps=args.phase_steps, seed=args.seed)  # <- S3RL
+        env = snapshotrl.SnapshotReset(
+            env, dataset, phase_steps=args.phase_steps, seed=args.seed
+        )  # <- S3RL
         return env
 
     envs = gym.vector.SyncVectorEnv([make_env])
@@ -64,9 +78,13 @@ def main() -> None:
     actor_optimizer = torch.optim.Adam(actor.parameters(), lr=3e-4)
 
     size = min(args.steps, 1_000_000)
-    buffer = {"obs": np.zeros((size, obs_dim), np.float32), "next_obs": np.zeros((size, obs_dim), np.float32),
-              "action": np.zeros((size, act_dim), np.float32), "reward": np.zeros(size, np.float32),
-              "terminated": np.zeros(size, np.float32)}  # fmt: skip
+    buffer = {
+        "obs": np.zeros((size, obs_dim), np.float32),
+        "next_obs": np.zeros((size, obs_dim), np.float32),
+        "action": np.zeros((size, act_dim), np.float32),
+        "reward": np.zeros(size, np.float32),
+        "terminated": np.zeros(size, np.float32),
+    }
     stored = 0
     obs, _ = envs.reset(seed=args.seed)
     autoreset = np.zeros(1, dtype=bool)
@@ -83,13 +101,20 @@ def main() -> None:
                 print(f"step {step}: episode return {info['episode']['r'][i]:.1f}")
         if not autoreset[0]:  # NEXT_STEP: this step only reset the env; nothing to learn from
             i = stored % size
-            buffer["obs"][i], buffer["next_obs"][i], buffer["action"][i] = obs[0], next_obs[0], action[0]
+            buffer["obs"][i], buffer["next_obs"][i], buffer["action"][i] = (
+                obs[0],
+                next_obs[0],
+                action[0],
+            )
             buffer["reward"][i], buffer["terminated"][i] = reward[0], terminated[0]
             stored += 1
         obs, autoreset = next_obs, terminated | truncated
 
         if step >= args.learning_starts and stored >= 256:
-            batch = {k: torch.as_tensor(v[rng.integers(min(stored, size), size=256)]) for k, v in buffer.items()}
+            batch = {
+                k: torch.as_tensor(v[rng.integers(min(stored, size), size=256)])
+                for k, v in buffer.items()
+            }
             with torch.no_grad():
                 noise = (torch.randn_like(batch["action"]) * 0.2).clamp(-0.5, 0.5) * high
                 next_action = (actor_target(batch["next_obs"]) * high + noise).clamp(-high, high)
@@ -97,7 +122,9 @@ def main() -> None:
                 next_q = torch.min(qf1_target(target_input), qf2_target(target_input)).view(-1)
                 target_q = batch["reward"] + (1 - batch["terminated"]) * 0.99 * next_q
             q_input = torch.cat([batch["obs"], batch["action"]], 1)
-            q_loss = F.mse_loss(qf1(q_input).view(-1), target_q) + F.mse_loss(qf2(q_input).view(-1), target_q)
+            q_loss = F.mse_loss(qf1(q_input).view(-1), target_q) + F.mse_loss(
+                qf2(q_input).view(-1), target_q
+            )
             q_optimizer.zero_grad()
             q_loss.backward()
             q_optimizer.step()
@@ -107,11 +134,17 @@ def main() -> None:
                 actor_loss.backward()
                 actor_optimizer.step()
                 with torch.no_grad():
-                    for target, source in ((actor_target, actor), (qf1_target, qf1), (qf2_target, qf2)):
+                    for target, source in (
+                        (actor_target, actor),
+                        (qf1_target, qf1),
+                        (qf2_target, qf2),
+                    ):
                         for t, s in zip(target.parameters(), source.parameters()):
                             t.mul_(0.995).add_(s, alpha=0.005)
     starts = envs.get_attr("starts")[0]
-    print(f"{sum(s.snapshot >= 0 for s in starts)} of {len(starts)} episodes started from snapshots")
+    print(
+        f"{sum(s.snapshot >= 0 for s in starts)} of {len(starts)} episodes started from snapshots"
+    )
     envs.close()
 
 

@@ -32,15 +32,27 @@ def main() -> None:
         dataset = snapshotrl.SnapshotDataset.load(args.snapshots)
     else:
         env = gym.make(args.env)
-        dataset = snapshotrl.collect(env, LinearPolicy(env), episodes=10, every=10, seed=args.seed,
-                                     value_fn=lambda obs: float(np.linalg.norm(obs)))  # fmt: skip
+        dataset = snapshotrl.collect(
+            env,
+            LinearPolicy(env),
+            episodes=10,
+            every=10,
+            seed=args.seed,
+            value_fn=lambda obs: float(np.linalg.norm(obs)),
+        )
 
     def make_env() -> gym.Env:
         env = gym.make(args.env)
         # Inside the wrapper, so that info["episode"] only ever holds real episodes:
         env = gym.wrappers.RecordEpisodeStatistics(env)
-        env = snapshotrl.SnapshotReset(env, dataset, clusters=6, truncate=100,  # <- S3RL
-                                       phase_steps=args.phase_steps, seed=args.seed)  # fmt: skip
+        env = snapshotrl.SnapshotReset(
+            env,
+            dataset,
+            clusters=6,
+            truncate=100,  # <- S3RL
+            phase_steps=args.phase_steps,
+            seed=args.seed,
+        )
         return env
 
     # A VecEnv, so that SB3 adds no Monitor *outside* the wrapper (that would log the short
@@ -51,8 +63,10 @@ def main() -> None:
 
     wrapper = vec_env.envs[0]
     snapshot_starts = sum(start.snapshot >= 0 for start in wrapper.starts)
-    print(f"{snapshot_starts} episodes started from snapshots, "
-          f"{len(wrapper.starts) - snapshot_starts} from plain resets")  # fmt: skip
+    print(
+        f"{snapshot_starts} episodes started from snapshots, "
+        f"{len(wrapper.starts) - snapshot_starts} from plain resets"
+    )
 
 
 if __name__ == "__main__":

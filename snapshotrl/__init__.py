@@ -9,6 +9,7 @@ The core (this package's top level) needs only numpy, gymnasium and mujoco (no t
 
 __version__ = "0.1.0"
 
+from .dataset import ReplayReport, SnapshotDataset, collect, verify  # noqa: E402 (needs __version__)
 from .errors import DatasetFileError, SnapshotError, SnapshotMismatchError, UnsupportedEnvError
 from .snapshot import (
     EnvFingerprint,
@@ -19,7 +20,6 @@ from .snapshot import (
     register_stateless_wrapper,
     restore,
 )
-from .dataset import ReplayReport, SnapshotDataset, collect, verify  # noqa: E402 (needs __version__)
 from .wrappers import (  # noqa: E402
     ABLATION,
     METHODS,

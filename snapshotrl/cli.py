@@ -38,12 +38,23 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--env", default="Hopper-v4", help="env id (default: %(default)s)")
     demo.add_argument("--teacher", default="builtin", help="teacher (default: %(default)s)")
     demo.add_argument("--episodes", type=_positive, default=10, help="default: %(default)s")
-    demo.add_argument("--every", type=_positive, default=10, help="steps between snapshots (default: %(default)s)")
+    demo.add_argument(
+        "--every", type=_positive, default=10, help="steps between snapshots (default: %(default)s)"
+    )
     demo.add_argument("--seed", type=int, default=1, help="default: %(default)s")
-    demo.add_argument("--out", default="demo-out", help="directory for the dataset, runs and figure (default: %(default)s)")
-    demo.add_argument("--total-timesteps", type=_positive, help="steps per training run (default: 50000)")
-    demo.add_argument("--snapshots-only", action="store_true",
-                      help="only the snapshot check, with a scripted policy (no torch needed)")
+    demo.add_argument(
+        "--out",
+        default="demo-out",
+        help="directory for the dataset, runs and figure (default: %(default)s)",
+    )
+    demo.add_argument(
+        "--total-timesteps", type=_positive, help="steps per training run (default: 50000)"
+    )
+    demo.add_argument(
+        "--snapshots-only",
+        action="store_true",
+        help="only the snapshot check, with a scripted policy (no torch needed)",
+    )
 
     inspect = commands.add_parser("inspect", help="print what a snapshot dataset file holds")
     inspect.add_argument("path", help="a dataset written by SnapshotDataset.save")
@@ -58,24 +69,36 @@ def _parser() -> argparse.ArgumentParser:
     collect.add_argument("--out", required=True, help="dataset file to write, e.g. ds.npz")
 
     train = commands.add_parser(
-        "train", help="train a student (or a baseline) and write its curves",
+        "train",
+        help="train a student (or a baseline) and write its curves",
         description="Train one run. Every run setting has a flag (its help below); the algorithm's "
-        "hyper-parameters are set with --set KEY=VALUE (python -m snapshotrl.algos.td3 --help lists them).")
+        "hyper-parameters are set with --set KEY=VALUE (python -m snapshotrl.algos.td3 --help lists them).",
+    )
     _add_run_arguments(train, method=True)
-    train.add_argument("--teacher", default="builtin", help=teacher_source + " (default: %(default)s)")
-    train.add_argument("--snapshots", help="use this dataset instead of collecting one from --teacher")
-    train.add_argument("--out", default="runs", help="runs go to OUT/<env>__<algo>__<method>__seed<seed>")
+    train.add_argument(
+        "--teacher", default="builtin", help=teacher_source + " (default: %(default)s)"
+    )
+    train.add_argument(
+        "--snapshots", help="use this dataset instead of collecting one from --teacher"
+    )
+    train.add_argument(
+        "--out", default="runs", help="runs go to OUT/<env>__<algo>__<method>__seed<seed>"
+    )
 
     sweep = commands.add_parser(
-        "sweep", help="run a grid of train runs on Ray (resumable)",
+        "sweep",
+        help="run a grid of train runs on Ray (resumable)",
         description="Run every cell of a grid over env x algo x method x seed (x any setting) as one "
         "`snapshotrl train` run each, on Ray: local with all cores by default, or a cluster with "
         "--address. Finished runs are skipped, killed ones resume, a failing one is reported. "
         "Command-line values override the sweep file; several values make an axis.",
         epilog="example: snapshotrl sweep sweeps/reproduction.toml\n"
         "         snapshotrl sweep --env Hopper-v4 --method baseline s3rl --seed 1 2 3 --total-timesteps 300000",
-        formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    sweep.add_argument("spec", nargs="?", help="a sweep file (TOML); see snapshotrl/sweep.py or sweeps/")
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sweep.add_argument(
+        "spec", nargs="?", help="a sweep file (TOML); see snapshotrl/sweep.py or sweeps/"
+    )
     sweep.add_argument("--out", help="runs go to OUT/<run name> (default: the file's out, or runs)")
     sweep.add_argument("--env", nargs="+", help="env ids")
     sweep.add_argument("--algo", nargs="+", choices=["td3", "sac", "ppo"])
@@ -86,41 +109,85 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--truncate", nargs="+", type=_positive, help="T values")
     sweep.add_argument("--phase-steps", nargs="+", type=int, help="snapshot phase lengths")
     sweep.add_argument("--teacher", nargs="+", help="teacher specs (default: builtin)")
-    sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                       help="any other run setting; VALUE is JSON, a list makes an axis (e.g. learning_rate=[1e-3,3e-4])")
-    sweep.add_argument("--address", help="an existing Ray cluster (auto, ray://host:10001); default: a local Ray")
-    sweep.add_argument("--cpus", type=_positive, help="cores of the local Ray (default: all); one run per core")
-    sweep.add_argument("--dry-run", action="store_true", help="list the runs and their state, run nothing")
+    sweep.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any other run setting; VALUE is JSON, a list makes an axis (e.g. learning_rate=[1e-3,3e-4])",
+    )
+    sweep.add_argument(
+        "--address", help="an existing Ray cluster (auto, ray://host:10001); default: a local Ray"
+    )
+    sweep.add_argument(
+        "--cpus", type=_positive, help="cores of the local Ray (default: all); one run per core"
+    )
+    sweep.add_argument(
+        "--dry-run", action="store_true", help="list the runs and their state, run nothing"
+    )
 
     report = commands.add_parser(
-        "report", help="normalised scores, Mean/IQM with bootstrap CIs, sample-efficiency ratios, figures",
+        "report",
+        help="normalised scores, Mean/IQM with bootstrap CIs, sample-efficiency ratios, figures",
         description="Read every run under RUNS (config.json + evaluations.csv) and write OUT/report.md with its "
-        "tables and PNG figures (docs/experiments.md and the report itself say how each number is made).")
-    report.add_argument("runs", nargs="+", help="folders holding run directories, e.g. results/reproduction")
-    report.add_argument("--out", default="report", help="folder of report.md and the figures (default: %(default)s)")
-    report.add_argument("--baseline", default="baseline", help="the method the others are compared with")
-    report.add_argument("--reps", type=_positive, default=2000, help="bootstrap resamples (default: %(default)s)")
-    report.add_argument("--references", help="reference_scores.json to use (default: OUT/reference_scores.json, "
-                        "measured and written where missing)")
-    report.add_argument("--no-paper", action="store_true", help="leave the paper's digitised curves out")
+        "tables and PNG figures (docs/experiments.md and the report itself say how each number is made).",
+    )
+    report.add_argument(
+        "runs", nargs="+", help="folders holding run directories, e.g. results/reproduction"
+    )
+    report.add_argument(
+        "--out", default="report", help="folder of report.md and the figures (default: %(default)s)"
+    )
+    report.add_argument(
+        "--baseline", default="baseline", help="the method the others are compared with"
+    )
+    report.add_argument(
+        "--reps", type=_positive, default=2000, help="bootstrap resamples (default: %(default)s)"
+    )
+    report.add_argument(
+        "--references",
+        help="reference_scores.json to use (default: OUT/reference_scores.json, "
+        "measured and written where missing)",
+    )
+    report.add_argument(
+        "--no-paper", action="store_true", help="leave the paper's digitised curves out"
+    )
 
     teacher = commands.add_parser("teacher", help="train and save teachers")
-    teacher_commands = teacher.add_subparsers(dest="teacher_command", metavar="COMMAND", required=True)
+    teacher_commands = teacher.add_subparsers(
+        dest="teacher_command", metavar="COMMAND", required=True
+    )
     teacher_train = teacher_commands.add_parser("train", help="train a teacher and write its card")
     _add_run_arguments(teacher_train, method=False)
     teacher_train.add_argument("--out", required=True, help="directory of the teacher's run")
-    teacher_train.add_argument("--init-from", help="TD3 only: fine-tune this TD3 model (fresh replay buffer)")
-    teacher_train.add_argument("--best", action="store_true",
-                               help="make the teacher the run's best evaluation, not its last step")
+    teacher_train.add_argument(
+        "--init-from", help="TD3 only: fine-tune this TD3 model (fresh replay buffer)"
+    )
+    teacher_train.add_argument(
+        "--best",
+        action="store_true",
+        help="make the teacher the run's best evaluation, not its last step",
+    )
     teacher_export = teacher_commands.add_parser(
-        "export", help="turn a (possibly still running) run's latest checkpoint or best model into a teacher "
-        "with a card")
-    teacher_export.add_argument("run", help="the run's directory (it holds checkpoint.pt and best_model.pt)")
-    teacher_export.add_argument("--best", action="store_true",
-                                help="the model of the run's best evaluation so far (best_model.pt, any algorithm) "
-                                "instead of the latest checkpoint (TD3 runs only)")
-    teacher_export.add_argument("--out", required=True, help="model file to write, e.g. hopper-td3.pt")
-    teacher_export.add_argument("--episodes", type=_positive, default=10, help="evaluation episodes for the card")
+        "export",
+        help="turn a (possibly still running) run's latest checkpoint or best model into a teacher "
+        "with a card",
+    )
+    teacher_export.add_argument(
+        "run", help="the run's directory (it holds checkpoint.pt and best_model.pt)"
+    )
+    teacher_export.add_argument(
+        "--best",
+        action="store_true",
+        help="the model of the run's best evaluation so far (best_model.pt, any algorithm) "
+        "instead of the latest checkpoint (TD3 runs only)",
+    )
+    teacher_export.add_argument(
+        "--out", required=True, help="model file to write, e.g. hopper-td3.pt"
+    )
+    teacher_export.add_argument(
+        "--episodes", type=_positive, default=10, help="evaluation episodes for the card"
+    )
     return parser
 
 
@@ -131,14 +198,25 @@ def _add_run_arguments(parser: argparse.ArgumentParser, method: bool) -> None:
     from .algos.config import ALGORITHMS, METHOD, RunConfig, names_of_kind
 
     parser.add_argument("--algo", default="td3", choices=ALGORITHMS, help="default: %(default)s")
-    skip = {"env_id", "out", "init_from"} | (set() if method else names_of_kind(RunConfig, METHOD) | {"method"})
-    parser.add_argument("--env", "--env-id", dest="env_id", required=True, help="env id, e.g. Hopper-v4")
+    skip = {"env_id", "out", "init_from"} | (
+        set() if method else names_of_kind(RunConfig, METHOD) | {"method"}
+    )
+    parser.add_argument(
+        "--env", "--env-id", dest="env_id", required=True, help="env id, e.g. Hopper-v4"
+    )
     add_config_arguments(parser, RunConfig, skip=sorted(skip), only_given=True)
     if method:  # a student: s3rl unless told otherwise (RunConfig's own default is the baseline)
         parser.set_defaults(method="s3rl")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="any hyper-parameter of the algorithm (e.g. learning_starts=5000); VALUE is JSON")
-    parser.add_argument("--resume", action="store_true", help="continue a killed run from its checkpoint")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any hyper-parameter of the algorithm (e.g. learning_starts=5000); VALUE is JSON",
+    )
+    parser.add_argument(
+        "--resume", action="store_true", help="continue a killed run from its checkpoint"
+    )
 
 
 def _run_settings(args: argparse.Namespace) -> dict:
@@ -149,7 +227,11 @@ def _run_settings(args: argparse.Namespace) -> dict:
     from .algos.config import RunConfig, check_settings, config_type
 
     gym.spec(args.env_id)  # an unknown env id fails here, in one line
-    given = {f: getattr(args, f) for f in RunConfig.__dataclass_fields__ if f != "out" and hasattr(args, f)}
+    given = {
+        f: getattr(args, f)
+        for f in RunConfig.__dataclass_fields__
+        if f != "out" and hasattr(args, f)
+    }
     extra = parse_assignments(args.set)
     twice = sorted(set(extra) & set(given))
     if twice:
@@ -167,20 +249,35 @@ def _collect(args: argparse.Namespace) -> None:
     teacher = load_teacher(args.teacher, env_id=args.env)
     env = gym.make(args.env)
     teacher.check_env(env)
-    ds = collect(env, teacher.policy, episodes=args.episodes, every=args.every, value_fn=teacher.value,
-                 seed=args.seed, progress=True)  # fmt: skip
+    ds = collect(
+        env,
+        teacher.policy,
+        episodes=args.episodes,
+        every=args.every,
+        value_fn=teacher.value,
+        seed=args.seed,
+        progress=True,
+    )
     ds.metadata["collection"]["teacher"] = args.teacher
     ds.save(args.out)
     returns = ds.episode_returns
-    print(f"{args.out}: {len(ds)} snapshots from {len(returns)} episodes of {args.teacher} on {args.env} "
-          f"(return {returns.mean():.1f} ± {returns.std():.1f})")  # fmt: skip
+    print(
+        f"{args.out}: {len(ds)} snapshots from {len(returns)} episodes of {args.teacher} on {args.env} "
+        f"(return {returns.mean():.1f} ± {returns.std():.1f})"
+    )
 
 
 def _train(args: argparse.Namespace) -> None:
     from .experiment import run
 
-    run_dir = run(args.algo, _run_settings(args), teacher=args.teacher, snapshots=args.snapshots, out=args.out,
-                  resume=args.resume)  # fmt: skip
+    run_dir = run(
+        args.algo,
+        _run_settings(args),
+        teacher=args.teacher,
+        snapshots=args.snapshots,
+        out=args.out,
+        resume=args.resume,
+    )
     print(f"{run_dir}: done; evaluations in {run_dir / 'evaluations.csv'}")
 
 
@@ -189,9 +286,18 @@ def _sweep(args: argparse.Namespace) -> int:
     from .sweep import conflicts, grid, load_sweep, preflight, run_sweep, status
 
     spec = load_sweep(args.spec) if args.spec else {}
-    overrides = {"env": args.env, "algo": args.algo, "method": args.method, "seed": args.seed,
-                 "total_timesteps": args.total_timesteps, "clusters": args.clusters, "truncate": args.truncate,
-                 "phase_steps": args.phase_steps, "teacher": args.teacher, "out": args.out}  # fmt: skip
+    overrides = {
+        "env": args.env,
+        "algo": args.algo,
+        "method": args.method,
+        "seed": args.seed,
+        "total_timesteps": args.total_timesteps,
+        "clusters": args.clusters,
+        "truncate": args.truncate,
+        "phase_steps": args.phase_steps,
+        "teacher": args.teacher,
+        "out": args.out,
+    }
     given = {k: v for k, v in overrides.items() if v is not None} | parse_assignments(args.set)
     spec.update(given)
     for part in spec.get("grid", []) if isinstance(spec.get("grid"), list) else []:
@@ -220,13 +326,30 @@ def _sweep(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> None:
     from .report import write_report
 
-    command = "snapshotrl report " + " ".join(args.runs) + f" --out {args.out}" + "".join(
-        f" {flag} {value}" for flag, value, default in (("--baseline", args.baseline, "baseline"),
-                                                        ("--reps", args.reps, 2000),
-                                                        ("--references", args.references, None))
-        if value != default) + (" --no-paper" if args.no_paper else "")  # fmt: skip
-    path = write_report(args.runs, args.out, baseline=args.baseline, reps=args.reps, paper=not args.no_paper,
-                        references_path=args.references, command=command)  # fmt: skip
+    command = (
+        "snapshotrl report "
+        + " ".join(args.runs)
+        + f" --out {args.out}"
+        + "".join(
+            f" {flag} {value}"
+            for flag, value, default in (
+                ("--baseline", args.baseline, "baseline"),
+                ("--reps", args.reps, 2000),
+                ("--references", args.references, None),
+            )
+            if value != default
+        )
+        + (" --no-paper" if args.no_paper else "")
+    )
+    path = write_report(
+        args.runs,
+        args.out,
+        baseline=args.baseline,
+        reps=args.reps,
+        paper=not args.no_paper,
+        references_path=args.references,
+        command=command,
+    )
     print(f"{path}: written, with its figures in {path.parent}")
 
 
@@ -248,10 +371,18 @@ def _teacher_train(args: argparse.Namespace) -> None:
         model = export_checkpoint(args.out, Path(args.out) / "teacher.pt", best=True)
     saved = torch.load(model, weights_only=True)
     teacher = load_teacher(model, env_id=args.env_id)
-    card = write_card(Path(model), teacher, steps=int(saved["steps"]), seed=config.seed,  # PPO: whole rollouts
-                      trained_from=saved.get("trained_from", ""), selected=saved.get("selected", ""))  # fmt: skip
-    print(f"{model}: {card['eval_return_mean']:.1f} ± {card['eval_return_std']:.1f} over "
-          f"{card['eval_episodes']} deterministic episodes (card: {Path(model).with_suffix('.json')})")  # fmt: skip
+    card = write_card(
+        Path(model),
+        teacher,
+        steps=int(saved["steps"]),
+        seed=config.seed,  # PPO: whole rollouts
+        trained_from=saved.get("trained_from", ""),
+        selected=saved.get("selected", ""),
+    )
+    print(
+        f"{model}: {card['eval_return_mean']:.1f} ± {card['eval_return_std']:.1f} over "
+        f"{card['eval_episodes']} deterministic episodes (card: {Path(model).with_suffix('.json')})"
+    )
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -262,16 +393,30 @@ def _demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.snapshots_only:
-        return 0 if run_demo(args.env, args.episodes, args.every, args.seed, out / "snapshots.npz") else 1
+        return (
+            0
+            if run_demo(args.env, args.episodes, args.every, args.seed, out / "snapshots.npz")
+            else 1
+        )
     from .teachers import load_teacher
 
     teacher = load_teacher(args.teacher, env_id=args.env)
     card = teacher.card
     label = f"TD3 teacher {args.teacher}" + (
         f" (scores {card['eval_return_mean']:.0f} ± {card['eval_return_std']:.0f} after {card['steps']:,} steps)"
-        if card else "")  # fmt: skip
-    exact = run_demo(args.env, args.episodes, args.every, args.seed, out / "snapshots.npz",
-                     policy=teacher.policy, value_fn=teacher.value, label=label)  # fmt: skip
+        if card
+        else ""
+    )
+    exact = run_demo(
+        args.env,
+        args.episodes,
+        args.every,
+        args.seed,
+        out / "snapshots.npz",
+        policy=teacher.policy,
+        value_fn=teacher.value,
+        label=label,
+    )
     if not exact:
         return 1
     run_training_demo(args.env, args.teacher, args.seed, out / "runs", args.total_timesteps)
@@ -288,8 +433,15 @@ def _teacher_export(args: argparse.Namespace) -> None:
     model = export_checkpoint(args.run, args.out, best=args.best)
     saved = torch.load(model, weights_only=True)
     teacher = load_teacher(model, env_id=saved["env_id"])
-    card = write_card(model, teacher, steps=int(saved["steps"]), seed=int(saved["seed"]), episodes=args.episodes,
-                      trained_from=saved.get("trained_from", ""), selected=saved.get("selected", ""))  # fmt: skip
+    card = write_card(
+        model,
+        teacher,
+        steps=int(saved["steps"]),
+        seed=int(saved["seed"]),
+        episodes=args.episodes,
+        trained_from=saved.get("trained_from", ""),
+        selected=saved.get("selected", ""),
+    )
     print(f"{model}: {json.dumps(card)}")
 
 
@@ -302,13 +454,17 @@ def _inspect(path: str) -> None:
     meta, fp = ds.metadata, ds.fingerprint
     print(f"{path}: {ds!r}")
     print(f"  env: {fp.env_id} {ds.env_kwargs}  (time limit {fp.max_episode_steps})")
-    print(f"  state: {fp.simulator} {fp.state_layout}, {fp.state_size} numbers + {fp.derived_size} "
-          f"derived {list(fp.derived_fields)}")  # fmt: skip
+    print(
+        f"  state: {fp.simulator} {fp.state_layout}, {fp.state_size} numbers + {fp.derived_size} "
+        f"derived {list(fp.derived_fields)}"
+    )
     print(f"  recorded with: {meta.get('versions')} on {fp.machine}")
     print(f"  collection: {meta.get('collection')}")
     returns = ds.episode_returns
-    print(f"  episodes: {len(returns)}, return {returns.mean():.1f} ± {returns.std():.1f}, "
-          f"length {ds.episode_lengths.min()}-{ds.episode_lengths.max()}")  # fmt: skip
+    print(
+        f"  episodes: {len(returns)}, return {returns.mean():.1f} ± {returns.std():.1f}, "
+        f"length {ds.episode_lengths.min()}-{ds.episode_lengths.max()}"
+    )
     if ds.values is not None:
         print(f"  values: {np.min(ds.values):.3g} .. {np.max(ds.values):.3g}")
 
@@ -352,7 +508,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == "teacher":
             _teacher_export(args)
         return 0
-    except (SnapshotError, MissingDependencyError, FileNotFoundError, FileExistsError, ValueError) as error:
+    except (
+        SnapshotError,
+        MissingDependencyError,
+        FileNotFoundError,
+        FileExistsError,
+        ValueError,
+    ) as error:
         print(f"snapshotrl: error: {error}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # `snapshotrl sweep --dry-run | head`: the reader left, which is fine

@@ -22,10 +22,11 @@ import os
 import platform
 import sys
 import tempfile
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -54,7 +55,11 @@ _PER_SNAPSHOT = {
     "step_index": np.int64,
     "return_so_far": np.float64,
 }
-_PER_EPISODE = {"episode_returns": np.float64, "episode_lengths": np.int64, "episode_terminated": bool}
+_PER_EPISODE = {
+    "episode_returns": np.float64,
+    "episode_lengths": np.int64,
+    "episode_terminated": bool,
+}
 
 
 def _versions() -> dict[str, str]:
@@ -240,7 +245,9 @@ class SnapshotDataset:
         try:
             header = json.loads(str(contents.pop("header")))
             if header.get("format") != FORMAT:
-                raise DatasetFileError(f"not a snapshotrl dataset (format {header.get('format')!r})")
+                raise DatasetFileError(
+                    f"not a snapshotrl dataset (format {header.get('format')!r})"
+                )
             if header.get("format_version", 0) > FORMAT_VERSION:
                 raise DatasetFileError(
                     f"written in dataset format {header['format_version']} by a newer snapshotrl "
@@ -253,7 +260,9 @@ class SnapshotDataset:
         except DatasetFileError:
             raise
         except (ValueError, KeyError, TypeError, AttributeError, RecursionError) as error:
-            raise DatasetFileError(f"its header is damaged ({type(error).__name__}: {error})") from None
+            raise DatasetFileError(
+                f"its header is damaged ({type(error).__name__}: {error})"
+            ) from None
         values = contents.pop("values", None)
         arrays = _validated(contents, fingerprint, values)
         return cls(fingerprint, arrays, values, metadata)
@@ -282,8 +291,14 @@ def _validated(
         shape = trailing.get(name, ())
         if array.dtype != np.dtype(dtype):
             raise DatasetFileError(f"'{name}' has dtype {array.dtype}, expected {np.dtype(dtype)}")
-        if array.ndim == 0 or len(array) != rows or (shape is not None and array.shape[1:] != shape):
-            want = f"({rows}, {', '.join(map(str, shape))})" if shape is not None else f"({rows}, ...)"
+        if (
+            array.ndim == 0
+            or len(array) != rows
+            or (shape is not None and array.shape[1:] != shape)
+        ):
+            want = (
+                f"({rows}, {', '.join(map(str, shape))})" if shape is not None else f"({rows}, ...)"
+            )
             raise DatasetFileError(f"'{name}' has shape {array.shape}, expected {want}")
         arrays[name] = array
     if n == 0:
@@ -291,7 +306,9 @@ def _validated(
     if fp.state_size is None and arrays["states"].ndim != 2:
         raise DatasetFileError(f"'states' has shape {arrays['states'].shape}, expected 2-D")
     if values is not None and (values.dtype != np.float64 or values.shape != (n,)):
-        raise DatasetFileError(f"'values' has shape {values.shape} {values.dtype}, expected ({n},) float64")
+        raise DatasetFileError(
+            f"'values' has shape {values.shape} {values.dtype}, expected ({n},) float64"
+        )
     for name in ("states", "derived", "return_so_far"):
         if not np.isfinite(arrays[name]).all():
             raise DatasetFileError(f"'{name}' holds NaN or infinite numbers")
@@ -353,8 +370,15 @@ def collect(
     every = check_count("every", every, 1)
     if isinstance(env, str):
         with gym.make(env) as made:
-            return collect(made, policy, episodes=episodes, every=every, value_fn=value_fn,
-                           seed=seed, progress=progress)  # fmt: skip
+            return collect(
+                made,
+                policy,
+                episodes=episodes,
+                every=every,
+                value_fn=value_fn,
+                seed=seed,
+                progress=progress,
+            )
     fp = fingerprint(env)  # fails now, not after the first episode
     if fp.observation_dtype == "object":
         raise SnapshotError(f"{fp.env_id}: datasets need array observations (a Box space)")
@@ -371,15 +395,21 @@ def collect(
             if step % every == 0:
                 snap = capture(env, observation=obs)
                 where = f"episode {episode}, step {step}"
-                if not (_all_finite(snap.observation) and np.isfinite(snap.state).all()
-                        and np.isfinite(snap.derived).all()):  # fmt: skip
-                    raise ValueError(f"{where}: the observation or simulator state is NaN or "
-                                     "infinite (the simulation became unstable)")  # fmt: skip
+                if not (
+                    _all_finite(snap.observation)
+                    and np.isfinite(snap.state).all()
+                    and np.isfinite(snap.derived).all()
+                ):
+                    raise ValueError(
+                        f"{where}: the observation or simulator state is NaN or "
+                        "infinite (the simulation became unstable)"
+                    )
                 if value_fn is not None:
                     value = float(value_fn(obs))
                     if not math.isfinite(value):
-                        raise ValueError(f"{where}: value_fn returned {value}; teacher values "
-                                         "must be finite")  # fmt: skip
+                        raise ValueError(
+                            f"{where}: value_fn returned {value}; teacher values must be finite"
+                        )
                     values.append(value)
                 snapshots.append(snap)
                 rows["episode_index"].append(episode)
@@ -387,8 +417,10 @@ def collect(
                 rows["return_so_far"].append(episode_return)
             obs, reward, terminated, truncated, _ = env.step(policy(obs))
             if not math.isfinite(float(reward)):
-                raise ValueError(f"episode {episode}, step {step}: the env returned the reward "
-                                 f"{reward}; returns must be finite")  # fmt: skip
+                raise ValueError(
+                    f"episode {episode}, step {step}: the env returned the reward "
+                    f"{reward}; returns must be finite"
+                )
             episode_return += float(reward)
             step += 1
             if terminated or truncated:
@@ -409,8 +441,9 @@ def collect(
             np.dtype(fp.observation_dtype), copy=False
         ),
         "elapsed_steps": np.array([s.elapsed_steps for s in snapshots], dtype=np.int64),
-        "rng_states": np.frombuffer(b"".join(s.rng_state for s in snapshots), dtype=np.uint64)
-        .reshape(len(snapshots), RNG_WORDS),
+        "rng_states": np.frombuffer(
+            b"".join(s.rng_state for s in snapshots), dtype=np.uint64
+        ).reshape(len(snapshots), RNG_WORDS),
         "stats_returns": np.array([s.episode_return for s in snapshots], dtype=np.float64),
         "stats_lengths": np.array([s.episode_length for s in snapshots], dtype=np.int64),
     }
@@ -492,12 +525,24 @@ def verify(
         report.checked += 1
         report.steps += taken
         if following:
-            report.mismatches.extend(_compare(dataset[i + 1], capture(env, observation=obs),
-                                              total, float(so_far[i + 1]), taken, target, where))  # fmt: skip
+            report.mismatches.extend(
+                _compare(
+                    dataset[i + 1],
+                    capture(env, observation=obs),
+                    total,
+                    float(so_far[i + 1]),
+                    taken,
+                    target,
+                    where,
+                )
+            )
         else:
             e = episode[i]
-            expected = (int(dataset.episode_lengths[e]), float(dataset.episode_returns[e]),
-                        bool(dataset.episode_terminated[e]))  # fmt: skip
+            expected = (
+                int(dataset.episode_lengths[e]),
+                float(dataset.episode_returns[e]),
+                bool(dataset.episode_terminated[e]),
+            )
             got = (int(step[i]) + taken, total, bool(terminated))
             if got != expected:
                 report.mismatches.append(
@@ -507,8 +552,15 @@ def verify(
     return report
 
 
-def _compare(want: Snapshot, got: Snapshot, total: float, want_total: float, taken: int,
-             target: int, where: str) -> list[str]:  # fmt: skip
+def _compare(
+    want: Snapshot,
+    got: Snapshot,
+    total: float,
+    want_total: float,
+    taken: int,
+    target: int,
+    where: str,
+) -> list[str]:
     if taken != target:
         return [f"{where}: the episode ended after {taken} steps, before the next snapshot"]
     problems = []
@@ -520,8 +572,9 @@ def _compare(want: Snapshot, got: Snapshot, total: float, want_total: float, tak
     if want.rng_state != got.rng_state:
         problems.append(f"{where}: the env's RNG state differs {taken} steps later")
     if want.elapsed_steps != got.elapsed_steps:
-        problems.append(f"{where}: elapsed steps {got.elapsed_steps}, expected {want.elapsed_steps}")
+        problems.append(
+            f"{where}: elapsed steps {got.elapsed_steps}, expected {want.elapsed_steps}"
+        )
     if total != want_total:
         problems.append(f"{where}: return so far {total!r}, expected {want_total!r}")
     return problems
-

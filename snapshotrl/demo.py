@@ -9,8 +9,9 @@ first part, which needs no torch.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -57,9 +58,16 @@ def time_per_call(fn: Callable[[], Any], repeats: int = 2000) -> float:
     return float(np.median(rounds))
 
 
-def run_demo(env_id: str = "Hopper-v4", episodes: int = 10, every: int = 10, seed: int = 0,
-             out: str | Path = "snapshots.npz", policy: Callable[[Any], Any] | None = None,
-             value_fn: Callable[[Any], float] | None = None, label: str = "scripted linear policy") -> bool:  # fmt: skip
+def run_demo(
+    env_id: str = "Hopper-v4",
+    episodes: int = 10,
+    every: int = 10,
+    seed: int = 0,
+    out: str | Path = "snapshots.npz",
+    policy: Callable[[Any], Any] | None = None,
+    value_fn: Callable[[Any], float] | None = None,
+    label: str = "scripted linear policy",
+) -> bool:
     """Collect, save, load and verify; print a summary. Returns whether restores were exact.
 
     Without ``policy`` a scripted one (:class:`LinearPolicy`) is used; it must be deterministic.
@@ -74,21 +82,27 @@ def run_demo(env_id: str = "Hopper-v4", episodes: int = 10, every: int = 10, see
 
     dataset = collect(env, policy, episodes=episodes, every=every, seed=seed, value_fn=value_fn)
     lengths, returns = dataset.episode_lengths, dataset.episode_returns
-    print(f"  collected {episodes} episodes (length {lengths.min()}-{lengths.max()}, return "
-          f"{returns.mean():.1f} ± {returns.std():.1f}): {len(dataset)} snapshots, one every "
-          f"{every} steps")  # fmt: skip
+    print(
+        f"  collected {episodes} episodes (length {lengths.min()}-{lengths.max()}, return "
+        f"{returns.mean():.1f} ± {returns.std():.1f}): {len(dataset)} snapshots, one every "
+        f"{every} steps"
+    )
 
     dataset.save(out)
     loaded = SnapshotDataset.load(out)
     size = out.stat().st_size
-    print(f"  saved {out}: {size / 1024:.1f} KiB on disk, {size / len(loaded):.0f} B per snapshot "
-          f"({loaded[0].nbytes} B in memory); loaded back without unpickling")  # fmt: skip
+    print(
+        f"  saved {out}: {size / 1024:.1f} KiB on disk, {size / len(loaded):.0f} B per snapshot "
+        f"({loaded[0].nbytes} B in memory); loaded back without unpickling"
+    )
 
     fresh = gym.make(env_id)  # never reset: the first restore goes into a fresh env,
     report = verify(loaded, fresh, policy)  # the later ones into an env mid-episode
     verdict = "yes" if report.exact else "NO"
-    print(f"  replayed the policy from all {report.checked} snapshots ({report.steps} steps, "
-          f"first into a fresh env, then into one mid-episode): bit-identical: {verdict}")  # fmt: skip
+    print(
+        f"  replayed the policy from all {report.checked} snapshots ({report.steps} steps, "
+        f"first into a fresh env, then into one mid-episode): bit-identical: {verdict}"
+    )
     for line in report.mismatches[:5]:
         print(f"    {line}")
 
@@ -101,9 +115,11 @@ def run_demo(env_id: str = "Hopper-v4", episodes: int = 10, every: int = 10, see
     restore_s = time_per_call(lambda: restore(env, snap))
     step_s -= restore_s  # the step loop restored after each step, to stay in one state
     share = 100 * (capture_s + restore_s) / step_s
-    print(f"  cost: capture {capture_s * 1e6:.1f} µs + restore {restore_s * 1e6:.1f} µs = "
-          f"{share:.1f}% of one env.step ({step_s * 1e6:.0f} µs); capture without the "
-          f"observation at hand {recompute_s * 1e6:.1f} µs")  # fmt: skip
+    print(
+        f"  cost: capture {capture_s * 1e6:.1f} µs + restore {restore_s * 1e6:.1f} µs = "
+        f"{share:.1f}% of one env.step ({step_s * 1e6:.0f} µs); capture without the "
+        f"observation at hand {recompute_s * 1e6:.1f} µs"
+    )
     env.close()
     fresh.close()
     return report.exact
@@ -134,11 +150,16 @@ def _train_one(args: tuple[str, str, dict, str, str]) -> str:
     return str(run(algo, {**settings, "method": method}, teacher=teacher, out=out))
 
 
-def run_training_demo(env_id: str = "Hopper-v4", teacher: str = "builtin", seed: int = 1,
-                      out: str | Path = "demo-out", total_timesteps: int | None = None) -> dict[str, Path]:  # fmt: skip
+def run_training_demo(
+    env_id: str = "Hopper-v4",
+    teacher: str = "builtin",
+    seed: int = 1,
+    out: str | Path = "demo-out",
+    total_timesteps: int | None = None,
+) -> dict[str, Path]:
     """Train TD3 ``baseline`` and ``s3rl`` in two processes; print a table, write a PNG."""
-    from concurrent.futures import ProcessPoolExecutor
     import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
 
     from .report.figures import plot_curves, read_curve
 
@@ -148,9 +169,12 @@ def run_training_demo(env_id: str = "Hopper-v4", teacher: str = "builtin", seed:
         settings["total_timesteps"] = total_timesteps
         settings["phase_steps"] = min(settings["phase_steps"], total_timesteps * 2 // 5)
     methods = ("baseline", "s3rl")
-    print(f"  training TD3 baseline and s3rl on {env_id} for {settings['total_timesteps']:,} steps each "
-          f"(snapshot phase {settings['phase_steps']:,}, {settings['learning_starts']:,} random steps first), "
-          "in parallel...", flush=True)  # fmt: skip
+    print(
+        f"  training TD3 baseline and s3rl on {env_id} for {settings['total_timesteps']:,} steps each "
+        f"(snapshot phase {settings['phase_steps']:,}, {settings['learning_starts']:,} random steps first), "
+        "in parallel...",
+        flush=True,
+    )
     import shutil
 
     from .runs import run_name
@@ -159,23 +183,34 @@ def run_training_demo(env_id: str = "Hopper-v4", teacher: str = "builtin", seed:
         shutil.rmtree(out / run_name(env_id, "td3", method, seed), ignore_errors=True)
     start = time.perf_counter()
     jobs = [("td3", m, settings, teacher, str(out)) for m in methods]
-    with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(
+        max_workers=2, mp_context=multiprocessing.get_context("spawn")
+    ) as pool:
         run_dirs = dict(zip(methods, (Path(d) for d in pool.map(_train_one, jobs))))
     minutes = (time.perf_counter() - start) / 60
 
     curves = {m: read_curve(run_dirs[m] / "evaluations.csv") for m in methods}
     steps = curves["baseline"][0]
-    shown = [i for i, s in enumerate(steps) if s % (4 * settings["eval_every"]) == 0 or i == len(steps) - 1]
+    shown = [
+        i
+        for i, s in enumerate(steps)
+        if s % (4 * settings["eval_every"]) == 0 or i == len(steps) - 1
+    ]
     print(f"  done in {minutes:.1f} min. Evaluation return (mean of 3 deterministic episodes):")
     print("    " + "step".rjust(8) + "".join(m.rjust(12) for m in methods))
     for i in shown:
         print("    " + f"{steps[i]:>8,}" + "".join(f"{curves[m][1][i]:12.1f}" for m in methods))
     after = steps > settings["phase_steps"]
     means = {m: curves[m][1][after].mean() for m in methods}
-    print(f"  mean after the phase: baseline {means['baseline']:.1f}, s3rl {means['s3rl']:.1f} "
-          f"(one seed, a short run: an illustration, not evidence)")  # fmt: skip
-    png = plot_curves({m: [run_dirs[m] / "evaluations.csv"] for m in methods}, out / "learning_curves.png",
-                      title=f"TD3 on {env_id}: baseline vs S3RL (seed {seed})",
-                      phase_steps=settings["phase_steps"])  # fmt: skip
+    print(
+        f"  mean after the phase: baseline {means['baseline']:.1f}, s3rl {means['s3rl']:.1f} "
+        f"(one seed, a short run: an illustration, not evidence)"
+    )
+    png = plot_curves(
+        {m: [run_dirs[m] / "evaluations.csv"] for m in methods},
+        out / "learning_curves.png",
+        title=f"TD3 on {env_id}: baseline vs S3RL (seed {seed})",
+        phase_steps=settings["phase_steps"],
+    )
     print(f"  learning curves: {png}")
     return run_dirs

@@ -19,7 +19,6 @@ from .wrappers import method_settings
 __all__ = ["ALGORITHMS", "algorithm", "collection_seed", "make_config", "run"]
 
 
-
 def algorithm(name: str):
     """(config class, train function) of an algorithm."""
     config_type = algo_config.config_type(name)  # an unknown name fails here
@@ -33,8 +32,14 @@ def collection_seed(run_seed: int) -> int:
     return 1_000_000 + int(run_seed)
 
 
-def prepare_snapshots(config: Any, teacher: str | None, snapshots: str | None, run_dir: Path,
-                      episodes: int = 10, every: int = 10) -> SnapshotDataset | None:  # fmt: skip
+def prepare_snapshots(
+    config: Any,
+    teacher: str | None,
+    snapshots: str | None,
+    run_dir: Path,
+    episodes: int = 10,
+    every: int = 10,
+) -> SnapshotDataset | None:
     """The run's dataset: given (``snapshots``), kept from an earlier start, or collected now."""
     settings = method_settings(config.method, config.clusters, config.truncate)
     if settings is None or not settings.get("snapshots"):
@@ -42,8 +47,10 @@ def prepare_snapshots(config: Any, teacher: str | None, snapshots: str | None, r
     kept = RunDir(run_dir).snapshots  # every run keeps the dataset it trains with
     if kept.exists():  # a resumed run goes on with the dataset it started with
         if snapshots is not None and Path(snapshots).read_bytes() != kept.read_bytes():
-            raise ValueError(f"{run_dir} was started with other snapshots than {snapshots}; "
-                             f"resume without --snapshots (it keeps its own, {kept})")  # fmt: skip
+            raise ValueError(
+                f"{run_dir} was started with other snapshots than {snapshots}; "
+                f"resume without --snapshots (it keeps its own, {kept})"
+            )
         return SnapshotDataset.load(kept)
     run_dir.mkdir(parents=True, exist_ok=True)
     if snapshots is not None:
@@ -55,18 +62,29 @@ def prepare_snapshots(config: Any, teacher: str | None, snapshots: str | None, r
     loaded = load_teacher(teacher, env_id=config.env_id)
     env = gym.make(config.env_id, **config.env_kwargs)
     loaded.check_env(env)
-    dataset = collect(env, loaded.policy, episodes=episodes, every=every, value_fn=loaded.value,
-                      seed=collection_seed(config.seed))  # fmt: skip
+    dataset = collect(
+        env,
+        loaded.policy,
+        episodes=episodes,
+        every=every,
+        value_fn=loaded.value,
+        seed=collection_seed(config.seed),
+    )
     dataset.metadata["collection"]["teacher"] = str(teacher)
     dataset.save(kept)
     return dataset
 
 
-def sources_record(env_id: str, teacher: str | None, snapshots: str | None,
-                   dataset: SnapshotDataset | None) -> dict[str, Any]:  # fmt: skip
+def sources_record(
+    env_id: str, teacher: str | None, snapshots: str | None, dataset: SnapshotDataset | None
+) -> dict[str, Any]:
     """What ``sources.json`` says: which teacher (and its card's score) or dataset a run learned
     from, for reports and for the sweep's check that a run on disk is the one it wants."""
-    record: dict[str, Any] = {"requested_teacher": teacher, "teacher": teacher, "snapshots": snapshots}
+    record: dict[str, Any] = {
+        "requested_teacher": teacher,
+        "teacher": teacher,
+        "snapshots": snapshots,
+    }
     for key, value in (("requested_teacher_file", teacher), ("snapshots_file", snapshots)):
         if value is not None and Path(value).is_file():  # relative paths mean other files elsewhere
             record[key] = str(Path(value).resolve())
@@ -84,8 +102,16 @@ def sources_record(env_id: str, teacher: str | None, snapshots: str | None,
     return record
 
 
-def run(algo: str, settings: dict[str, Any], *, teacher: str | None = None, snapshots: str | None = None,
-        out: str = "runs", resume: bool = False, tag: str = "") -> Path:  # fmt: skip
+def run(
+    algo: str,
+    settings: dict[str, Any],
+    *,
+    teacher: str | None = None,
+    snapshots: str | None = None,
+    out: str = "runs",
+    resume: bool = False,
+    tag: str = "",
+) -> Path:
     """Train one run; its files go to ``out/<env>__<algo>__<method>__seed<seed>[__<tag>]/``.
 
     The snapshot methods train from ``snapshots`` (a dataset file) or from a dataset collected
@@ -99,28 +125,41 @@ def run(algo: str, settings: dict[str, Any], *, teacher: str | None = None, snap
     config = dataclasses.replace(config, out=str(run_dir))
     files = RunDir(run_dir)
     if files.exists() and not resume:  # before collecting anything into it
-        raise FileExistsError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
+        raise FileExistsError(
+            f"{run_dir} already holds a run; pass --resume to continue it or choose another --out"
+        )
     uses_teacher = method is not None and (method.get("jump_start") or method.get("snapshots"))
     kept = files.read_sources()
     # A dataset (given now, or when the run started) stands in for the teacher: then the
     # teacher is not what the run learns from, and a resume need not repeat it.
     from_dataset = snapshots is not None or kept.get("snapshots") is not None
-    if uses_teacher and resume and not from_dataset and kept.get("requested_teacher", teacher) != teacher:
-        raise ValueError(f"{run_dir} was started with teacher {kept['requested_teacher']!r}, not {teacher!r}: "
-                         "resume it with that one")  # fmt: skip
+    if (
+        uses_teacher
+        and resume
+        and not from_dataset
+        and kept.get("requested_teacher", teacher) != teacher
+    ):
+        raise ValueError(
+            f"{run_dir} was started with teacher {kept['requested_teacher']!r}, not {teacher!r}: "
+            "resume it with that one"
+        )
     dataset = prepare_snapshots(config, teacher, snapshots, run_dir)
     if dataset is not None:
         dataset.check_compatible(gym.make(config.env_id, **config.env_kwargs))
     policy = None
     if method is not None and method.get("jump_start"):
         if teacher is None:
-            raise ValueError(f"method {config.method!r} needs --teacher (its policy plays the roll-ins)")
+            raise ValueError(
+                f"method {config.method!r} needs --teacher (its policy plays the roll-ins)"
+            )
         loaded = load_teacher(teacher, env_id=config.env_id)
         loaded.check_env(gym.make(config.env_id, **config.env_kwargs))
         policy = loaded.policy
         from .algos.envs import make_train_env
 
-        make_train_env(config, None, policy).close()  # bad jsrl settings fail here, before the run's files exist
+        make_train_env(
+            config, None, policy
+        ).close()  # bad jsrl settings fail here, before the run's files exist
     if method is not None and (dataset is not None or policy is not None) and not (resume and kept):
         # a resume keeps what the run started from
         files.write_sources(sources_record(config.env_id, teacher, snapshots, dataset))

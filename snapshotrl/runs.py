@@ -32,8 +32,9 @@ from __future__ import annotations
 import csv
 import json
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -51,7 +52,15 @@ DONE = "done.json"
 TENSORBOARD = "tb"
 LOCK = ".lock"
 
-EVAL_COLUMNS = ["step", "return_mean", "return_std", "episode_lengths", "returns", "wall_time", "in_phase"]
+EVAL_COLUMNS = [
+    "step",
+    "return_mean",
+    "return_std",
+    "episode_lengths",
+    "returns",
+    "wall_time",
+    "in_phase",
+]
 
 
 def run_name(env_id: str, algo: str, method: str, seed: int, tag: str = "") -> str:
@@ -133,7 +142,9 @@ class RunDir:
 
     def mark_done(self, steps: int, total_timesteps: int) -> None:
         """Written last by a run that got to its end."""
-        write_atomic(self.done, json.dumps({"steps": int(steps), "total_timesteps": int(total_timesteps)}))
+        write_atomic(
+            self.done, json.dumps({"steps": int(steps), "total_timesteps": int(total_timesteps)})
+        )
 
     def mark_going_on(self) -> None:
         """A run that goes on (resumed, extended) is not finished until it gets to its new end."""
@@ -169,7 +180,9 @@ class RunDir:
             rows.pop()
         for row in rows:
             if not _whole(row):
-                raise ValueError(f"{self.evaluations} has a broken row (step {row.get('step')!r}) before its last")
+                raise ValueError(
+                    f"{self.evaluations} has a broken row (step {row.get('step')!r}) before its last"
+                )
         return rows
 
     def evaluated_returns(self) -> dict[int, float]:
@@ -179,11 +192,20 @@ class RunDir:
     def curve(self) -> tuple[list[int], list[float], list[float]]:
         """(steps, mean returns, standard deviations of the episodes) of the evaluations."""
         rows = self.read_evaluations()
-        return ([int(r["step"]) for r in rows], [float(r["return_mean"]) for r in rows],
-                [float(r["return_std"]) for r in rows])  # fmt: skip
+        return (
+            [int(r["step"]) for r in rows],
+            [float(r["return_mean"]) for r in rows],
+            [float(r["return_std"]) for r in rows],
+        )
 
-    def append_evaluation(self, step: int, returns: Sequence[float], lengths: Sequence[int], wall_time: float,
-                          in_phase: bool) -> None:  # fmt: skip
+    def append_evaluation(
+        self,
+        step: int,
+        returns: Sequence[float],
+        lengths: Sequence[int],
+        wall_time: float,
+        in_phase: bool,
+    ) -> None:
         """One row, on disk (fsynced) before this returns."""
         returns = np.asarray(returns, dtype=float)
         mean, std = returns.mean(), returns.std()
@@ -192,8 +214,10 @@ class RunDir:
         with self.evaluations.open("a", newline="") as f:
             if new:
                 f.write(",".join(EVAL_COLUMNS) + "\n")
-            f.write(f"{step},{mean:.6f},{std:.6f},{';'.join(map(str, lengths))},"
-                    f"{';'.join(f'{r:.6f}' for r in returns)},{wall_time:.3f},{int(in_phase)}\n")  # fmt: skip
+            f.write(
+                f"{step},{mean:.6f},{std:.6f},{';'.join(map(str, lengths))},"
+                f"{';'.join(f'{r:.6f}' for r in returns)},{wall_time:.3f},{int(in_phase)}\n"
+            )
             f.flush()
             os.fsync(f.fileno())
 
@@ -203,7 +227,11 @@ class RunDir:
         if not self.evaluations.exists():
             return
         rows = [row for row in self.read_evaluations() if int(row["step"]) <= step]
-        text = ",".join(EVAL_COLUMNS) + "\n" + "".join(",".join(row[c] for c in EVAL_COLUMNS) + "\n" for row in rows)
+        text = (
+            ",".join(EVAL_COLUMNS)
+            + "\n"
+            + "".join(",".join(row[c] for c in EVAL_COLUMNS) + "\n" for row in rows)
+        )
         write_atomic(self.evaluations, text)
 
     # the lock
@@ -224,7 +252,9 @@ class RunDir:
             fcntl.lockf(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             handle.close()
-            raise FileExistsError(f"{self.root} is being trained by another process right now") from None
+            raise FileExistsError(
+                f"{self.root} is being trained by another process right now"
+            ) from None
         return handle
 
 
@@ -239,7 +269,9 @@ def _whole(row: dict[str, str | None]) -> bool:
     return True
 
 
-def conflicting_settings(previous: dict[str, Any], wanted: dict[str, Any], config: Any) -> list[str]:
+def conflicting_settings(
+    previous: dict[str, Any], wanted: dict[str, Any], config: Any
+) -> list[str]:
     """The settings in which a run on disk (its config.json, ``previous``) differs from the run
     ``wanted`` (a config.json record of ``config``'s class): those a resume may not change.
 
@@ -249,21 +281,29 @@ def conflicting_settings(previous: dict[str, Any], wanted: dict[str, Any], confi
     change if it has its default.
     """
     base = defaults(config)
-    may_differ = names_of_kind(config, EXECUTION) | ({"total_timesteps"} if extendable(config) else set())
-    differ = [k for k, v in wanted.items() if k not in may_differ and previous.get(k, base.get(k)) != v]
+    may_differ = names_of_kind(config, EXECUTION) | (
+        {"total_timesteps"} if extendable(config) else set()
+    )
+    differ = [
+        k for k, v in wanted.items() if k not in may_differ and previous.get(k, base.get(k)) != v
+    ]
     if extendable(config) and wanted.get("total_timesteps", 0) < previous.get("total_timesteps", 0):
         differ.append("total_timesteps")
     return sorted(differ)
 
 
-def refuse_resume(run: RunDir, previous: dict[str, Any], wanted: dict[str, Any], config: Any) -> None:
+def refuse_resume(
+    run: RunDir, previous: dict[str, Any], wanted: dict[str, Any], config: Any
+) -> None:
     """Raise the one-line error for a resume of ``run`` with settings it may not take."""
     differ = conflicting_settings(previous, wanted, config)
     if differ == ["total_timesteps"] and extendable(config):
         before, after = int(previous["total_timesteps"]), int(wanted["total_timesteps"])
         # Its evaluations and checkpoint may already be past the new end: a shorter run would
         # keep them, and a later longer one would train those steps twice.
-        raise ValueError(f"cannot shorten {run.root} from {before:,} to {after:,} steps: a run can be extended, "
-                         "not shortened (the report compares runs over the steps all of them have)")  # fmt: skip
+        raise ValueError(
+            f"cannot shorten {run.root} from {before:,} to {after:,} steps: a run can be extended, "
+            "not shortened (the report compares runs over the steps all of them have)"
+        )
     if differ:
         raise ValueError(f"cannot resume {run.root} with other settings: {differ} differ")

@@ -79,7 +79,10 @@ def kmeans_1d(values: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         labels_of_distinct[start : end + 1] = row
         end = start - 1
     centers = np.array(
-        [np.average(distinct[labels_of_distinct == c], weights=w[labels_of_distinct == c]) for c in range(k)]
+        [
+            np.average(distinct[labels_of_distinct == c], weights=w[labels_of_distinct == c])
+            for c in range(k)
+        ]
     )
     return labels_of_distinct[inverse], centers
 

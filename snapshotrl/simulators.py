@@ -9,8 +9,9 @@ classic control (the small ``state`` array and a few scalars), and any env that 
 from __future__ import annotations
 
 import ctypes
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
@@ -38,12 +39,35 @@ for _version in ("v4", "v5"):
 # compute that an env is likely to read. Bigger snapshots, but exact for more envs. An env
 # class can name its own list in a `snapshot_derived_fields` attribute.
 DEFAULT_MUJOCO_DERIVED = (
-    "xpos", "xquat", "xmat", "xipos", "ximat", "xanchor", "xaxis", "geom_xpos", "geom_xmat",
-    "site_xpos", "site_xmat", "subtree_com", "cinert", "cvel", "cacc", "cfrc_int", "cfrc_ext",
-    "qfrc_actuator", "qfrc_bias", "qfrc_passive", "qfrc_constraint", "qacc", "actuator_force",
-    "actuator_length", "actuator_velocity", "ten_length", "ten_velocity", "sensordata",
-)  # fmt: skip
-
+    "xpos",
+    "xquat",
+    "xmat",
+    "xipos",
+    "ximat",
+    "xanchor",
+    "xaxis",
+    "geom_xpos",
+    "geom_xmat",
+    "site_xpos",
+    "site_xmat",
+    "subtree_com",
+    "cinert",
+    "cvel",
+    "cacc",
+    "cfrc_int",
+    "cfrc_ext",
+    "qfrc_actuator",
+    "qfrc_bias",
+    "qfrc_passive",
+    "qfrc_constraint",
+    "qacc",
+    "actuator_force",
+    "actuator_length",
+    "actuator_velocity",
+    "ten_length",
+    "ten_velocity",
+    "sensordata",
+)
 
 
 @runtime_checkable
@@ -82,7 +106,6 @@ class SupportsSnapshot(Protocol):
     def set_snapshot_state(self, state: np.ndarray) -> None: ...
 
     def get_snapshot_observation(self) -> Any: ...
-
 
 
 class _MujocoSimulator:

@@ -64,8 +64,8 @@ from gymnasium.wrappers import (
 )
 
 from ._rng import GeneratorState
-from .simulators import DEFAULT_MUJOCO_DERIVED, MUJOCO_SIGNATURE, SupportsSnapshot, make_simulator  # noqa: F401
 from .errors import SnapshotError, SnapshotMismatchError, UnsupportedEnvError
+from .simulators import DEFAULT_MUJOCO_DERIVED, MUJOCO_SIGNATURE, SupportsSnapshot, make_simulator  # noqa: F401
 
 __all__ = [
     "EnvFingerprint",
@@ -106,6 +106,7 @@ _RENDER_KWARGS = {
     "visual_options",
     "max_geom",
 }
+
 
 @dataclass(frozen=True)
 class EnvFingerprint:
@@ -352,7 +353,9 @@ def _describe_wrapper(wrapper: gym.Wrapper) -> str:
     kwargs.pop("env", None)
     for key, value in kwargs.items():
         if callable(value):  # a function's repr holds its address: compare by name instead
-            kwargs[key] = f"{getattr(value, '__module__', '')}.{getattr(value, '__qualname__', repr(value))}"
+            kwargs[key] = (
+                f"{getattr(value, '__module__', '')}.{getattr(value, '__qualname__', repr(value))}"
+            )
     return f"{type(wrapper).__name__}({json.dumps(kwargs, sort_keys=True, default=_jsonable)})"
 
 
@@ -385,7 +388,9 @@ def _make_fingerprint(env: gym.Env, adapter: _EnvAdapter) -> EnvFingerprint:
     return EnvFingerprint(
         env_id=adapter.name,
         env_kwargs=json.dumps(kwargs, sort_keys=True),
-        max_episode_steps=None if adapter.time_limit is None else adapter.time_limit._max_episode_steps,
+        max_episode_steps=None
+        if adapter.time_limit is None
+        else adapter.time_limit._max_episode_steps,
         simulator=simulator.simulator,
         state_layout=simulator.state_layout,
         state_size=simulator.state_size,

@@ -37,7 +37,6 @@ algorithm's config can be given (``clusters``, ``truncate``, ``phase_steps``,
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import itertools
 import json
@@ -46,9 +45,10 @@ import re
 import sys
 import time
 import traceback
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 try:
     import tomllib
@@ -69,7 +69,10 @@ __all__ = ["Cell", "load_sweep", "grid", "preflight", "run_sweep"]
 SWEEP_KEYS = ("out", "teacher", "snapshots")
 ALIASES = {"env": "env_id"}
 # The method settings, and the sources that, like them, only some methods use.
-METHOD_PARAMETERS = algo_config.names_of_kind(algo_config.RunConfig, METHOD) | {"teacher", "snapshots"}
+METHOD_PARAMETERS = algo_config.names_of_kind(algo_config.RunConfig, METHOD) | {
+    "teacher",
+    "snapshots",
+}
 
 
 def _uses(method: str) -> set[str]:
@@ -107,7 +110,9 @@ class Cell:
     def key(self) -> str:
         """The run's identity: its whole config (a setting left out is its default)."""
         settings = {**defaults_of(self.algo), **self.settings}
-        return json.dumps([self.algo, settings, self.teacher, self.snapshots], sort_keys=True, default=str)
+        return json.dumps(
+            [self.algo, settings, self.teacher, self.snapshots], sort_keys=True, default=str
+        )
 
 
 def load_sweep(path: str | os.PathLike) -> dict[str, Any]:
@@ -132,9 +137,15 @@ def _slug(value: Any) -> str:
     """A setting's value as a piece of a directory name; a teacher file by its name (and its
     folder's, for the usual model.pt / best_model.pt)."""
     text = str(value)
-    if isinstance(value, str) and ("/" in value or value.endswith((".pt", ".zip", ".cleanrl_model", ".npz"))):
+    if isinstance(value, str) and (
+        "/" in value or value.endswith((".pt", ".zip", ".cleanrl_model", ".npz"))
+    ):
         path = Path(value.removeprefix("hf://"))
-        text = f"{path.parent.name}-{path.stem}" if path.stem in GENERIC_STEMS and path.parent.name else path.stem
+        text = (
+            f"{path.parent.name}-{path.stem}"
+            if path.stem in GENERIC_STEMS and path.parent.name
+            else path.stem
+        )
     return re.sub(r"[^A-Za-z0-9.+-]+", "-", text).strip("-") or "x"
 
 
@@ -146,7 +157,9 @@ def defaults_of(algo: str) -> dict[str, Any]:
     return algo_config.defaults(config_type(algo))
 
 
-def variant_tag(algo: str, settings: dict[str, Any], teacher: str | None = None, snapshots: str | None = None) -> str:
+def variant_tag(
+    algo: str, settings: dict[str, Any], teacher: str | None = None, snapshots: str | None = None
+) -> str:
     """What makes a run a variant of its method: every setting the method uses that differs from
     the algorithm's default (``K3``, ``T50``, ``learning_rate0.001``), and a teacher other than
     the built-in one. The sweep names directories with it; the report groups runs by it.
@@ -161,10 +174,17 @@ def variant_tag(algo: str, settings: dict[str, Any], teacher: str | None = None,
     tagged = algo_config.names_of_kind(config, METHOD, algo_config.HYPER)
     unused = METHOD_PARAMETERS - _uses(settings.get("method", defaults["method"]))
     if settings.get("jsrl_horizon") and "jsrl_horizon" not in unused and "env_id" in settings:
-        if settings["jsrl_horizon"] == _default_horizon(settings["env_id"], settings.get("env_kwargs")):
-            unused = unused | {"jsrl_horizon"}  # the default roll-in spelt out (train --jsrl-horizon 500)
-    parts = [f"{algo_config.tag_name(config, k)}{_slug(v)}" for k, v in sorted(settings.items())
-             if k in tagged and k not in unused and v != defaults[k]]  # fmt: skip
+        if settings["jsrl_horizon"] == _default_horizon(
+            settings["env_id"], settings.get("env_kwargs")
+        ):
+            unused = unused | {
+                "jsrl_horizon"
+            }  # the default roll-in spelt out (train --jsrl-horizon 500)
+    parts = [
+        f"{algo_config.tag_name(config, k)}{_slug(v)}"
+        for k, v in sorted(settings.items())
+        if k in tagged and k not in unused and v != defaults[k]
+    ]
     if "teacher" not in unused and teacher not in (None, "builtin"):
         parts.append(f"teacher-{_slug(teacher)}")
     if "snapshots" not in unused and snapshots is not None:
@@ -185,14 +205,19 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
     spec = {ALIASES.get(k, k): v for k, v in spec.items() if k != "out"}
     unknown_methods = [m for m in _as_list(spec.get("method", "s3rl")) if m not in METHODS]
     if unknown_methods:
-        raise ValueError(f"unknown method {unknown_methods[0]!r}; choose among {', '.join(METHODS)}")
+        raise ValueError(
+            f"unknown method {unknown_methods[0]!r}; choose among {', '.join(METHODS)}"
+        )
     algos = _as_list(spec.pop("algo", "td3"))
     for algo in algos:
         if algo not in ALGORITHMS:
             raise ValueError(f"unknown algo {algo!r}; choose among {', '.join(ALGORITHMS)}")
     if "env_id" not in spec:
         near = [k for k in spec if difflib.get_close_matches(k, ["env", "env_id"], n=1)]
-        raise ValueError("a sweep needs env = [...] (env ids)" + (f"; {near[0]!r} is not a setting" if near else ""))
+        raise ValueError(
+            "a sweep needs env = [...] (env ids)"
+            + (f"; {near[0]!r} is not a setting" if near else "")
+        )
     spec.setdefault("method", "s3rl")
     spec.setdefault("seed", 1)
     teacher_given = "teacher" in spec
@@ -215,16 +240,20 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
         if unknown:
             known = sorted(set(defaults) | set(SWEEP_KEYS) | set(ALIASES))
             close = difflib.get_close_matches(unknown[0], known, n=1)
-            raise ValueError(f"{algo} has no setting {', '.join(unknown)}"
-                             + (f" (did you mean {close[0]}?)" if close else "")
-                             + f"; its settings (the fields of {config.__name__}): {', '.join(known)}")  # fmt: skip
+            raise ValueError(
+                f"{algo} has no setting {', '.join(unknown)}"
+                + (f" (did you mean {close[0]}?)" if close else "")
+                + f"; its settings (the fields of {config.__name__}): {', '.join(known)}"
+            )
         for values in itertools.product(*(axes[k] for k in order)):
             chosen = dict(zip(order, values))
             unused = METHOD_PARAMETERS - _uses(chosen["method"])
             teacher = None if "teacher" in unused else chosen.get("teacher")
             snapshots = None if "snapshots" in unused else chosen.get("snapshots")
             if snapshots is not None and not teacher_given:
-                teacher = None  # the dataset is the teacher's part: an env need not have a built-in one
+                teacher = (
+                    None  # the dataset is the teacher's part: an env need not have a built-in one
+                )
             chosen.pop("teacher", None)
             chosen.pop("snapshots", None)
             for key in unused & set(chosen):  # what the method ignores cannot make another run
@@ -232,11 +261,15 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
             chosen.setdefault("threads", 1)  # one torch thread per run: Ray gives each run a core
             chosen.setdefault("progress", False)
             chosen = check_settings(config, algo, chosen)  # bad values fail here, not in each run
-            if chosen.get("jsrl_horizon") and chosen["jsrl_horizon"] == _default_horizon(chosen["env_id"], chosen.get("env_kwargs")):
+            if chosen.get("jsrl_horizon") and chosen["jsrl_horizon"] == _default_horizon(
+                chosen["env_id"], chosen.get("env_kwargs")
+            ):
                 chosen["jsrl_horizon"] = 0  # the default spelt out is the default run, done once
             # Settings off their defaults name the variant (so K=6 of a K sweep *is* the
             # default s3rl run, done once).
-            cell = Cell(algo, chosen, teacher, snapshots, variant_tag(algo, chosen, teacher, snapshots))
+            cell = Cell(
+                algo, chosen, teacher, snapshots, variant_tag(algo, chosen, teacher, snapshots)
+            )
             if cell.key() not in seen:
                 seen.add(cell.key())
                 cells.append(cell)
@@ -283,11 +316,17 @@ def _union_of_grids(spec: dict[str, Any]) -> list[Cell]:
     """
     base = {k: v for k, v in spec.items() if k != "grid"}
     parts = spec["grid"]
-    if not isinstance(parts, list) or not parts or not all(isinstance(part, dict) for part in parts):
+    if (
+        not isinstance(parts, list)
+        or not parts
+        or not all(isinstance(part, dict) for part in parts)
+    ):
         raise ValueError("grid must be a list of tables ([[grid]] in TOML), each a grid of its own")
     for part in parts:
         if "out" in part or "grid" in part:
-            raise ValueError("a [[grid]] table cannot set out or hold another grid: one sweep, one out")
+            raise ValueError(
+                "a [[grid]] table cannot set out or hold another grid: one sweep, one out"
+            )
     cells: list[Cell] = []
     seen: set[str] = set()
     for part in parts:
@@ -323,15 +362,23 @@ def conflicts(cell: Cell, out: str | os.PathLike) -> list[str]:
         # A dataset, now or when the run started, stands in for the teacher (as in experiment.run).
         from_dataset = cell.snapshots is not None or sources.get("snapshots") is not None
         teacher_used = "teacher" in _uses(cell.settings["method"]) and not from_dataset
-        requested = sources.get("requested_teacher", sources.get("teacher"))  # older runs have only "teacher"
-        if teacher_used and not _same_source(requested, cell.teacher, sources.get("requested_teacher_file")):
+        requested = sources.get(
+            "requested_teacher", sources.get("teacher")
+        )  # older runs have only "teacher"
+        if teacher_used and not _same_source(
+            requested, cell.teacher, sources.get("requested_teacher_file")
+        ):
             differ.append("teacher")
-        if not _same_source(sources.get("snapshots"), cell.snapshots, sources.get("snapshots_file")):
+        if not _same_source(
+            sources.get("snapshots"), cell.snapshots, sources.get("snapshots_file")
+        ):
             differ.append("snapshots")
     return sorted(differ)
 
 
-def _same_source(recorded: str | None, requested: str | None, recorded_file: str | None = None) -> bool:
+def _same_source(
+    recorded: str | None, requested: str | None, recorded_file: str | None = None
+) -> bool:
     """The same teacher or dataset: the same text, or paths to the same file. ``recorded_file``
     is the absolute path the run resolved it to (sources.json), since a relative path means
     another file from another working directory."""
@@ -353,7 +400,9 @@ def status(cell: Cell, out: str | os.PathLike) -> str:
     if conflicts(cell, out):
         return "conflict"
     total = (run.read_config() or {}).get("total_timesteps")
-    if run.finished() and total == cell.settings.get("total_timesteps", defaults_of(cell.algo)["total_timesteps"]):
+    if run.finished() and total == cell.settings.get(
+        "total_timesteps", defaults_of(cell.algo)["total_timesteps"]
+    ):
         return "done"
     return "started"
 
@@ -406,13 +455,25 @@ def run_cell(cell: Cell, out: str) -> dict[str, Any]:
 
     started = time.time()
     try:
-        run(cell.algo, dict(cell.settings), teacher=cell.teacher, snapshots=cell.snapshots, out=out,
-            resume=True, tag=cell.tag)  # fmt: skip
+        run(
+            cell.algo,
+            dict(cell.settings),
+            teacher=cell.teacher,
+            snapshots=cell.snapshots,
+            out=out,
+            resume=True,
+            tag=cell.tag,
+        )
     except BaseException as error:  # noqa: BLE001 -- one failing run must not stop the sweep
         if isinstance(error, KeyboardInterrupt):
             raise
-        return {"name": cell.name, "status": "failed", "seconds": time.time() - started,
-                "error": f"{type(error).__name__}: {error}", "traceback": traceback.format_exc()}  # fmt: skip
+        return {
+            "name": cell.name,
+            "status": "failed",
+            "seconds": time.time() - started,
+            "error": f"{type(error).__name__}: {error}",
+            "traceback": traceback.format_exc(),
+        }
     return {"name": cell.name, "status": "done", "seconds": time.time() - started}
 
 
@@ -427,8 +488,14 @@ class SweepResult:
         return not self.failed
 
 
-def run_sweep(cells: Iterable[Cell], out: str | os.PathLike, *, address: str | None = None,
-              cpus: int | None = None, progress: bool = True) -> SweepResult:  # fmt: skip
+def run_sweep(
+    cells: Iterable[Cell],
+    out: str | os.PathLike,
+    *,
+    address: str | None = None,
+    cpus: int | None = None,
+    progress: bool = True,
+) -> SweepResult:
     """Run the cells that are not finished on Ray, one core each; skip the finished ones.
 
     ``address``: an existing Ray cluster (``"auto"``, ``"ray://host:10001"``); ``None`` starts a
@@ -438,7 +505,9 @@ def run_sweep(cells: Iterable[Cell], out: str | os.PathLike, *, address: str | N
     try:
         import ray
     except ImportError:
-        raise MissingDependencyError("snapshotrl sweep runs on Ray: pip install 'snapshotrl[experiments]'") from None
+        raise MissingDependencyError(
+            "snapshotrl sweep runs on Ray: pip install 'snapshotrl[experiments]'"
+        ) from None
 
     out = Path(out).resolve()  # workers on other nodes, or in another directory, find it too
     out.mkdir(parents=True, exist_ok=True)
@@ -452,18 +521,24 @@ def run_sweep(cells: Iterable[Cell], out: str | os.PathLike, *, address: str | N
             result.skipped.append(cell.name)
             continue
         if state == "conflict":
-            result.failed[cell.name] = (f"{out / cell.name} holds a run with other settings "
-                                        f"({', '.join(conflicts(cell, out))}): not touched; use another out")  # fmt: skip
-        elif address is None and (problem := preflight(cell, checked)):  # a cluster's files may not be here
+            result.failed[cell.name] = (
+                f"{out / cell.name} holds a run with other settings "
+                f"({', '.join(conflicts(cell, out))}): not touched; use another out"
+            )
+        elif address is None and (
+            problem := preflight(cell, checked)
+        ):  # a cluster's files may not be here
             result.failed[cell.name] = f"not started: {problem}"
         else:
             todo.append(cell)
             continue
         _say(f"FAILED {cell.name}: {result.failed[cell.name]}")
         _log(out, {"name": cell.name, "status": "refused", "error": result.failed[cell.name]})
-    _say(f"sweep: {len(cells)} runs in {out}: {len(result.skipped)} finished already, "
-         f"{sum(status(c, out) == 'started' for c in todo)} to resume, "
-         f"{sum(status(c, out) == 'new' for c in todo)} to start")  # fmt: skip
+    _say(
+        f"sweep: {len(cells)} runs in {out}: {len(result.skipped)} finished already, "
+        f"{sum(status(c, out) == 'started' for c in todo)} to resume, "
+        f"{sum(status(c, out) == 'new' for c in todo)} to start"
+    )
     if not todo:
         if result.failed:
             _say(f"sweep: nothing to run; {len(result.failed)} refused")
@@ -491,7 +566,11 @@ def run_sweep(cells: Iterable[Cell], out: str | os.PathLike, *, address: str | N
             try:
                 outcome = ray.get(ready[0])
             except Exception as error:  # the worker itself died (killed, out of memory)
-                outcome = {"name": cell.name, "status": "failed", "error": f"{type(error).__name__}: {error}"}
+                outcome = {
+                    "name": cell.name,
+                    "status": "failed",
+                    "error": f"{type(error).__name__}: {error}",
+                }
             _log(out, outcome)
             if outcome["status"] == "done":
                 result.done.append(cell.name)
@@ -506,8 +585,10 @@ def run_sweep(cells: Iterable[Cell], out: str | os.PathLike, *, address: str | N
             bar.close()
         if started_here:
             ray.shutdown()
-    _say(f"sweep: {len(result.done)} finished now, {len(result.skipped)} before, {len(result.failed)} failed"
-         + (f" (tracebacks in {log})" if result.failed else ""))  # fmt: skip
+    _say(
+        f"sweep: {len(result.done)} finished now, {len(result.skipped)} before, {len(result.failed)} failed"
+        + (f" (tracebacks in {log})" if result.failed else "")
+    )
     return result
 
 

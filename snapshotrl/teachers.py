@@ -26,9 +26,10 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -38,9 +39,15 @@ from .builtin import BUILTIN_ENVS, builtin_teachers  # noqa: F401 (part of this 
 from .errors import SnapshotError
 from .runs import RunDir
 
-__all__ = ["Teacher", "TeacherError", "builtin_teachers", "evaluate_teacher", "export_checkpoint", "load_teacher",
-           "write_card"]
-
+__all__ = [
+    "Teacher",
+    "TeacherError",
+    "builtin_teachers",
+    "evaluate_teacher",
+    "export_checkpoint",
+    "load_teacher",
+    "write_card",
+]
 
 
 class TeacherError(SnapshotError, ValueError):
@@ -119,7 +126,9 @@ def _sac_teacher(actor_state, qf1_state, qf2_state, env_id, source, card=None) -
 
     @torch.no_grad()
     def policy(obs: np.ndarray) -> np.ndarray:
-        return actor.get_action(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[2][0].numpy()
+        return actor.get_action(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[2][
+            0
+        ].numpy()
 
     @torch.no_grad()
     def value(obs: np.ndarray) -> float:
@@ -143,7 +152,9 @@ def _ppo_teacher(state: dict[str, Any], env_id, source, card=None) -> Teacher:
     low, high = state["low"].numpy(), state["high"].numpy()
 
     def features(obs: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(normalize_obs(np.asarray(obs, np.float64).reshape(-1), obs_rms))[None]
+        return torch.as_tensor(normalize_obs(np.asarray(obs, np.float64).reshape(-1), obs_rms))[
+            None
+        ]
 
     @torch.no_grad()
     def policy(obs: np.ndarray) -> np.ndarray:
@@ -153,7 +164,16 @@ def _ppo_teacher(state: dict[str, Any], env_id, source, card=None) -> Teacher:
     def value(obs: np.ndarray) -> float:
         return float(agent.get_value(features(obs))[0, 0])
 
-    return Teacher(env_id, "ppo", int(state["obs_dim"]), int(state["act_dim"]), policy, value, source, card or {})
+    return Teacher(
+        env_id,
+        "ppo",
+        int(state["obs_dim"]),
+        int(state["act_dim"]),
+        policy,
+        value,
+        source,
+        card or {},
+    )
 
 
 def _load_own(path: Path) -> Teacher:
@@ -165,13 +185,17 @@ def _load_own(path: Path) -> Teacher:
         if algorithm == "td3":
             return _td3_teacher(state["actor"], state["qf1"], state["env_id"], str(path), card)
         if algorithm == "sac":
-            return _sac_teacher(state["actor"], state["qf1"], state["qf2"], state["env_id"], str(path), card)
+            return _sac_teacher(
+                state["actor"], state["qf1"], state["qf2"], state["env_id"], str(path), card
+            )
         if algorithm == "ppo":
             return _ppo_teacher(state, state["env_id"], str(path), card)
     except TeacherError:
         raise
     except Exception as error:
-        raise TeacherError(f"{path} is not a readable snapshotrl model ({type(error).__name__}: {error})") from None
+        raise TeacherError(
+            f"{path} is not a readable snapshotrl model ({type(error).__name__}: {error})"
+        ) from None
     raise TeacherError(f"{path}: teachers trained with {algorithm!r} cannot be loaded yet")
 
 
@@ -179,33 +203,49 @@ def _load_cleanrl(path: Path, env_id: str | None) -> Teacher:
     try:
         saved = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as error:
-        raise TeacherError(f"{path} is not a readable CleanRL model ({type(error).__name__}: {error})") from None
-    if isinstance(saved, (tuple, list)) and len(saved) == 3 and all(isinstance(s, dict) for s in saved):
+        raise TeacherError(
+            f"{path} is not a readable CleanRL model ({type(error).__name__}: {error})"
+        ) from None
+    if (
+        isinstance(saved, (tuple, list))
+        and len(saved) == 3
+        and all(isinstance(s, dict) for s in saved)
+    ):
         actor_state, qf1_state, _ = saved  # td3_continuous_action: (actor, qf1, qf2)
         if "fc_mu.weight" in actor_state and "fc3.weight" in qf1_state:
             try:
                 return _td3_teacher(actor_state, qf1_state, env_id, str(path))
             except Exception as error:
                 raise TeacherError(f"{path}: the TD3 networks do not load ({error})") from None
-    raise TeacherError(f"{path}: not a CleanRL TD3 model (expected a tuple of actor, qf1, qf2 state dicts)")
+    raise TeacherError(
+        f"{path}: not a CleanRL TD3 model (expected a tuple of actor, qf1, qf2 state dicts)"
+    )
 
 
 def _load_sb3(path: Path, env_id: str | None) -> Teacher:
     try:
         import stable_baselines3 as sb3
     except ImportError:
-        raise TeacherError("loading a Stable-Baselines3 .zip needs stable-baselines3 installed") from None
+        raise TeacherError(
+            "loading a Stable-Baselines3 .zip needs stable-baselines3 installed"
+        ) from None
     import zipfile
 
     try:
         with zipfile.ZipFile(path) as archive:
             data = json.loads(archive.read("data"))
-        name = str(data.get("policy_class", {}).get("__module__", ""))  # e.g. stable_baselines3.td3.policies
+        name = str(
+            data.get("policy_class", {}).get("__module__", "")
+        )  # e.g. stable_baselines3.td3.policies
     except Exception as error:
         raise TeacherError(f"{path} is not a readable Stable-Baselines3 model ({error})") from None
-    kind = next((k for k in ("td3", "sac", "ppo") if f".{k}." in name or name.endswith(f".{k}")), None)
+    kind = next(
+        (k for k in ("td3", "sac", "ppo") if f".{k}." in name or name.endswith(f".{k}")), None
+    )
     if kind is None:
-        raise TeacherError(f"{path}: only TD3, SAC and PPO Stable-Baselines3 models are supported ({name})")
+        raise TeacherError(
+            f"{path}: only TD3, SAC and PPO Stable-Baselines3 models are supported ({name})"
+        )
     model = getattr(sb3, kind.upper()).load(path, device="cpu")
     policy_net = model.policy
 
@@ -229,13 +269,15 @@ def _load_sb3(path: Path, env_id: str | None) -> Teacher:
 
 def _hub_file(source: str) -> Path:
     """Download (or find in the local cache) a CleanRL model on the Hugging Face hub."""
-    repo = source[len("hf://"):].strip("/")
+    repo = source[len("hf://") :].strip("/")
     if repo.count("/") != 1:
         raise TeacherError(f"{source}: expected hf://<org>/<repo>")
     try:
         from huggingface_hub import hf_hub_download
     except ImportError:
-        raise TeacherError("hf:// teachers need huggingface_hub installed (pip install huggingface_hub)") from None
+        raise TeacherError(
+            "hf:// teachers need huggingface_hub installed (pip install huggingface_hub)"
+        ) from None
     # CleanRL names its repos <env>-<exp_name>-seed<n> and the file <exp_name>.cleanrl_model.
     name = repo.split("/")[1]
     parts = name.split("-")
@@ -243,8 +285,10 @@ def _hub_file(source: str) -> Path:
     try:
         return Path(hf_hub_download(repo_id=repo, filename=f"{exp_name}.cleanrl_model"))
     except Exception as error:
-        raise TeacherError(f"could not fetch {source} ({type(error).__name__}: {error}); "
-                           "without network access, download it elsewhere and pass the file's path") from None  # fmt: skip
+        raise TeacherError(
+            f"could not fetch {source} ({type(error).__name__}: {error}); "
+            "without network access, download it elsewhere and pass the file's path"
+        ) from None
 
 
 def _env_from_repo(source: str) -> str | None:
@@ -263,7 +307,9 @@ def load_teacher(source: str | os.PathLike, env_id: str | None = None) -> Teache
     if text == "builtin":
         shipped = builtin_teachers()
         if env_id not in shipped:
-            raise TeacherError(f"no built-in teacher for {env_id}; built-in: {', '.join(shipped) or 'none'}")
+            raise TeacherError(
+                f"no built-in teacher for {env_id}; built-in: {', '.join(shipped) or 'none'}"
+            )
         teacher = _load_own(shipped[env_id])
     elif text.startswith("hf://"):
         teacher = _load_cleanrl(_hub_file(text), env_id or _env_from_repo(text))
@@ -279,7 +325,9 @@ def load_teacher(source: str | os.PathLike, env_id: str | None = None) -> Teache
         else:
             teacher = _load_own(path)
     if env_id is not None and teacher.env_id is not None and teacher.env_id != env_id:
-        raise TeacherError(f"the teacher {teacher.source} was trained on {teacher.env_id}, not {env_id}")
+        raise TeacherError(
+            f"the teacher {teacher.source} was trained on {teacher.env_id}, not {env_id}"
+        )
     if env_id is not None:
         teacher.env_id = env_id
     return teacher
@@ -297,7 +345,9 @@ def evaluate_teacher(teacher: Teacher, episodes: int = 10, seed: int = 0) -> tup
     return float(returns.mean()), float(returns.std())
 
 
-def export_checkpoint(run_dir: str | os.PathLike, out: str | os.PathLike, best: bool = False) -> Path:
+def export_checkpoint(
+    run_dir: str | os.PathLike, out: str | os.PathLike, best: bool = False
+) -> Path:
     """Turn a run into a teacher model file: its latest checkpoint (TD3; for a run still
     going), or with ``best`` the model of its best evaluation so far (any algorithm)."""
     from .algos.checkpoint import save_atomic
@@ -307,33 +357,49 @@ def export_checkpoint(run_dir: str | os.PathLike, out: str | os.PathLike, best: 
     if best:
         path = run.best_model
         if not path.exists():
-            raise TeacherError(f"{run_dir} has no best_model.pt (runs write it from their first evaluation on)")
+            raise TeacherError(
+                f"{run_dir} has no best_model.pt (runs write it from their first evaluation on)"
+            )
         model = torch.load(path, weights_only=True, map_location="cpu")
     else:
         state = torch.load(run.checkpoint, weights_only=True, map_location="cpu")
         config = run.read_config() or {}
         if config.get("algorithm") != "td3":
-            raise TeacherError(f"{run_dir}: only TD3 checkpoints can be exported; use --best for other runs")
+            raise TeacherError(
+                f"{run_dir}: only TD3 checkpoints can be exported; use --best for other runs"
+            )
         from .algos.ensemble import member_state_dict
 
         modules = state["modules"]
         if "critics" not in modules:
-            raise TeacherError(f"{run_dir}: this checkpoint is from an older snapshotrl (separate qf1/qf2); "
-                               "export its best_model.pt with --best, or resume it with the version that wrote it")
+            raise TeacherError(
+                f"{run_dir}: this checkpoint is from an older snapshotrl (separate qf1/qf2); "
+                "export its best_model.pt with --best, or resume it with the version that wrote it"
+            )
         actor = modules["actor"]
         scale, bias = actor["action_scale"], actor["action_bias"]
-        model = {"algorithm": "td3", "env_id": config["env_id"], "env_kwargs": json.dumps(config["env_kwargs"]),
-                 "obs_dim": int(actor["fc1.weight"].shape[1]), "act_dim": int(actor["fc_mu.weight"].shape[0]),
-                 "low": bias - scale, "high": bias + scale, "steps": int(state["step"]), "seed": int(config["seed"]),
-                 "actor": actor, "qf1": member_state_dict(modules["critics"], 0),
-                 "qf2": member_state_dict(modules["critics"], 1)}  # fmt: skip
+        model = {
+            "algorithm": "td3",
+            "env_id": config["env_id"],
+            "env_kwargs": json.dumps(config["env_kwargs"]),
+            "obs_dim": int(actor["fc1.weight"].shape[1]),
+            "act_dim": int(actor["fc_mu.weight"].shape[0]),
+            "low": bias - scale,
+            "high": bias + scale,
+            "steps": int(state["step"]),
+            "seed": int(config["seed"]),
+            "actor": actor,
+            "qf1": member_state_dict(modules["critics"], 0),
+            "qf2": member_state_dict(modules["critics"], 1),
+        }
     out.parent.mkdir(parents=True, exist_ok=True)
     save_atomic(model, out)
     return out
 
 
-def write_card(model_path: Path, teacher: Teacher, steps: int, seed: int, episodes: int = 10,
-               **history: str) -> dict[str, Any]:  # fmt: skip
+def write_card(
+    model_path: Path, teacher: Teacher, steps: int, seed: int, episodes: int = 10, **history: str
+) -> dict[str, Any]:
     """Evaluate the teacher and write its card (JSON) next to the model.
 
     The episodes start from seeds 0, 1, ..., which training's evaluations never use, so the
@@ -341,8 +407,15 @@ def write_card(model_path: Path, teacher: Teacher, steps: int, seed: int, episod
     a value (``trained_from``, ``selected``) are added as they are.
     """
     mean, std = evaluate_teacher(teacher, episodes)
-    card = {"env_id": teacher.env_id, "algorithm": teacher.algorithm, "steps": steps, "seed": seed,
-            "eval_episodes": episodes, "eval_return_mean": round(mean, 2), "eval_return_std": round(std, 2),
-            **{key: value for key, value in history.items() if value}}  # fmt: skip
+    card = {
+        "env_id": teacher.env_id,
+        "algorithm": teacher.algorithm,
+        "steps": steps,
+        "seed": seed,
+        "eval_episodes": episodes,
+        "eval_return_mean": round(mean, 2),
+        "eval_return_std": round(std, 2),
+        **{key: value for key, value in history.items() if value},
+    }
     model_path.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
     return card

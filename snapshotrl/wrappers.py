@@ -8,7 +8,8 @@ Trajectory Truncation); after the phase the wrapper steps aside (weaning).
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple, SupportsFloat
+from collections.abc import Callable
+from typing import Any, NamedTuple, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -18,8 +19,15 @@ from .dataset import SnapshotDataset
 from .sampling import ClusterSampler, UniformSampler, kmeans_1d
 from .snapshot import restore, time_limit
 
-__all__ = ["ABLATION", "METHODS", "EpisodeStart", "JumpStart", "SnapshotReset", "make_vector_env",
-           "method_settings"]  # fmt: skip
+__all__ = [
+    "ABLATION",
+    "METHODS",
+    "EpisodeStart",
+    "JumpStart",
+    "SnapshotReset",
+    "make_vector_env",
+    "method_settings",
+]
 
 # The methods of the paper's ablation, by the names used everywhere (CLI, files, plots) ...
 ABLATION = ("baseline", "baseline+stt", "srl", "srl+sc", "srl+stt", "s3rl")
@@ -51,6 +59,7 @@ def method_settings(method: str, clusters: int = 6, truncate: int = 100) -> dict
     if method not in table:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     return table[method]
+
 
 _SAMPLER_SALT = 0x5EED5A4D  # so the sampler's stream differs from the env's for the same seed
 
@@ -91,7 +100,12 @@ class PhaseEpisode:
         ``RecordEpisodeStatistics``' ``info["episode"]`` inside it: ``info["episode"]`` only
         ever describes real episodes."""
         inner = info.pop("episode", None)
-        info["phase_episode"] = {"r": self.total, "l": self.steps, **extra, **({"inner": inner} if inner is not None else {})}
+        info["phase_episode"] = {
+            "r": self.total,
+            "l": self.steps,
+            **extra,
+            **({"inner": inner} if inner is not None else {}),
+        }
 
     def state_dict(self) -> dict[str, Any]:
         return {"episode_steps": self.steps, "episode_return": self.total}
@@ -178,12 +192,19 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         seed: int | None = None,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
-            self, dataset=dataset, clusters=clusters, truncate=truncate, phase_steps=phase_steps,
-            seed=seed, _disable_deepcopy=True,
-        )  # fmt: skip
+            self,
+            dataset=dataset,
+            clusters=clusters,
+            truncate=truncate,
+            phase_steps=phase_steps,
+            seed=seed,
+            _disable_deepcopy=True,
+        )
         gym.Wrapper.__init__(self, env)
         if dataset is not None and not isinstance(dataset, SnapshotDataset):
-            raise TypeError(f"dataset must be a snapshotrl.SnapshotDataset or None, got {type(dataset).__name__}")
+            raise TypeError(
+                f"dataset must be a snapshotrl.SnapshotDataset or None, got {type(dataset).__name__}"
+            )
         if truncate is not None:
             check_count("truncate", truncate, 1)
         check_count("phase_steps", phase_steps, 0)
@@ -251,7 +272,9 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
             return UniformSampler(len(self.dataset), seed=rng_seed)
         return ClusterSampler(self.labels, seed=rng_seed)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict]:
         self._episode.start()
         in_phase = self.in_phase
         self._phase_episode = in_phase and (self.dataset is not None or self.truncate is not None)
@@ -267,7 +290,9 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._snapshot = index
         cluster = -1 if self.labels is None else int(self.labels[index])
         self.starts.append(EpisodeStart(self.total_steps, index, cluster))
-        obs, info = restore(self.env, self.dataset[index], restore_rng=False, restore_statistics=False)
+        obs, info = restore(
+            self.env, self.dataset[index], restore_rng=False, restore_statistics=False
+        )
         limit = time_limit(self.env)
         if self.truncate is not None and limit is not None:  # leave room for T steps
             room = max(limit._max_episode_steps - self.truncate, 0)
@@ -348,19 +373,30 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
         phase_steps: int = 100_000,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
-            self, teacher=teacher, horizon=horizon, stages=stages, phase_steps=phase_steps, _disable_deepcopy=True
-        )  # fmt: skip
+            self,
+            teacher=teacher,
+            horizon=horizon,
+            stages=stages,
+            phase_steps=phase_steps,
+            _disable_deepcopy=True,
+        )
         gym.Wrapper.__init__(self, env)
         if not callable(teacher):
-            raise TypeError(f"teacher must be a policy, a function obs -> action; got {type(teacher).__name__}")
+            raise TypeError(
+                f"teacher must be a policy, a function obs -> action; got {type(teacher).__name__}"
+            )
         limit = env.spec.max_episode_steps if env.spec is not None else None
         if horizon is None:
             if not limit:
-                raise ValueError("the env has no time limit to take a default horizon from: pass horizon=...")
+                raise ValueError(
+                    "the env has no time limit to take a default horizon from: pass horizon=..."
+                )
             horizon = max(limit // 2, 1)
         check_count("horizon", horizon, 1)
         if limit and horizon >= limit:
-            raise ValueError(f"horizon {horizon} leaves the student no steps of a {limit}-step episode")
+            raise ValueError(
+                f"horizon {horizon} leaves the student no steps of a {limit}-step episode"
+            )
         check_count("stages", stages, 1)
         check_count("phase_steps", phase_steps, 0)
         self.teacher = teacher
@@ -388,8 +424,12 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def state_dict(self) -> dict[str, Any]:
         """The wrapper's counters and current episode, for checkpoints (the env inside is
         snapshotted separately)."""
-        return {"total_steps": self.total_steps, **self._episode.state_dict(), "teacher_steps": self._teacher_steps,
-                "teacher_return": self._teacher_return}  # fmt: skip
+        return {
+            "total_steps": self.total_steps,
+            **self._episode.state_dict(),
+            "teacher_steps": self._teacher_steps,
+            "teacher_return": self._teacher_return,
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.total_steps = int(state["total_steps"])
@@ -397,7 +437,9 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._teacher_steps = int(state["teacher_steps"])
         self._teacher_return = float(state["teacher_return"])
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict]:
         self._episode.start()
         self._teacher_steps, self._teacher_return = 0, 0.0
         obs, info = self.env.reset(seed=seed, options=options)
@@ -405,7 +447,9 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
             obs, reward, terminated, truncated, info = self.env.step(self.teacher(obs))
             self._teacher_steps += 1
             self._teacher_return += float(reward)
-            if terminated or truncated:  # the episode ended in the roll-in: the student gets a plain start
+            if (
+                terminated or truncated
+            ):  # the episode ended in the roll-in: the student gets a plain start
                 self._teacher_steps, self._teacher_return = 0, 0.0
                 obs, info = self.env.reset()
                 break
@@ -420,7 +464,9 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if jumped and not terminated and self.total_steps == self.phase_steps:
             truncated = True  # no episode with a roll-in runs past the phase
         if (terminated or truncated) and jumped:
-            self._episode.report(info, teacher_steps=self._teacher_steps, teacher_return=self._teacher_return)
+            self._episode.report(
+                info, teacher_steps=self._teacher_steps, teacher_return=self._teacher_return
+            )
         return obs, reward, terminated, truncated, info
 
 
@@ -457,7 +503,9 @@ def make_vector_env(
     def sub_env(i: int) -> Callable[[], gym.Env]:
         share = phase_steps // num_envs + (1 if i < phase_steps % num_envs else 0)
         sub_seed = None if seed is None else seed + i
-        return lambda: SnapshotReset(build(), dataset, phase_steps=share, seed=sub_seed, **wrapper_kwargs)
+        return lambda: SnapshotReset(
+            build(), dataset, phase_steps=share, seed=sub_seed, **wrapper_kwargs
+        )
 
     vector_cls = gym.vector.SyncVectorEnv if vectorization == "sync" else gym.vector.AsyncVectorEnv
     return vector_cls([sub_env(i) for i in range(num_envs)], autoreset_mode=autoreset_mode)

@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import os
 import struct
 import warnings
+
+# One thread per torch (here and in the subprocesses tests start): the tests' training runs are
+# tiny, and on a machine whose cores are all busy, torch's spinning worker threads make each
+# of them minutes long instead of seconds.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import gymnasium as gym
 import numpy as np
@@ -16,7 +22,13 @@ MUJOCO_IDS = [
     for name in ("Hopper", "Walker2d", "HalfCheetah", "Ant", "Swimmer", "Humanoid")
     for version in ("v4", "v5")
 ]
-CLASSIC_IDS = ["CartPole-v1", "Pendulum-v1", "MountainCar-v0", "MountainCarContinuous-v0", "Acrobot-v1"]
+CLASSIC_IDS = [
+    "CartPole-v1",
+    "Pendulum-v1",
+    "MountainCar-v0",
+    "MountainCarContinuous-v0",
+    "Acrobot-v1",
+]
 
 
 def bits(value) -> bytes:

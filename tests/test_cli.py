@@ -14,19 +14,35 @@ from snapshotrl.cli import main
 def test_version_and_help(capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["--version"])
-    assert exit_.value.code == 0 and capsys.readouterr().out.strip() == f"snapshotrl {snapshotrl.__version__}"
+    assert (
+        exit_.value.code == 0
+        and capsys.readouterr().out.strip() == f"snapshotrl {snapshotrl.__version__}"
+    )
     with pytest.raises(SystemExit):
         main(["--help"])
     assert "demo" in capsys.readouterr().out
 
 
 def test_console_script_is_installed():
-    result = subprocess.run([sys.executable, "-m", "snapshotrl.cli", "--version"], capture_output=True, text=True)
+    result = subprocess.run(
+        [sys.executable, "-m", "snapshotrl.cli", "--version"], capture_output=True, text=True
+    )
     assert result.returncode == 0 and snapshotrl.__version__ in result.stdout
 
 
 def test_demo_collects_verifies_and_inspects(tmp_path, capsys):
-    argv = ["demo", "--snapshots-only", "--episodes", "2", "--every", "5", "--seed", "4", "--out", str(tmp_path)]
+    argv = [
+        "demo",
+        "--snapshots-only",
+        "--episodes",
+        "2",
+        "--every",
+        "5",
+        "--seed",
+        "4",
+        "--out",
+        str(tmp_path),
+    ]
     assert main(argv) == 0
     text = capsys.readouterr().out
     out = tmp_path / "snapshots.npz"
@@ -40,7 +56,10 @@ def test_demo_collects_verifies_and_inspects(tmp_path, capsys):
     ("argv", "message"),
     [
         (["demo", "--snapshots-only", "--env", "NoSuchEnv-v0", "--out", "{tmp}/x"], "NoSuchEnv"),
-        (["demo", "--snapshots-only", "--env", "FrozenLake-v1", "--out", "{tmp}/x"], "cannot snapshot FrozenLake"),
+        (
+            ["demo", "--snapshots-only", "--env", "FrozenLake-v1", "--out", "{tmp}/x"],
+            "cannot snapshot FrozenLake",
+        ),
         (["demo", "--env", "Ant-v4", "--out", "{tmp}/x"], "no built-in teacher for Ant-v4"),
         (["inspect", "{tmp}/missing.npz"], "no snapshot dataset"),
         (["inspect", "{tmp}/garbage.npz"], "not a readable snapshot dataset"),
@@ -63,9 +82,27 @@ def test_training_demo_with_a_teacher(tmp_path, capsys):
     pytest.importorskip("matplotlib")
     from snapshotrl.algos.td3 import TD3Config, train
 
-    teacher = train(TD3Config(total_timesteps=300, learning_starts=200, eval_every=300, batch_size=32,
-                              progress=False, out=str(tmp_path / "teacher")))  # fmt: skip
-    argv = ["demo", "--teacher", str(teacher), "--total-timesteps", "500", "--episodes", "2", "--out", str(tmp_path / "d")]
+    teacher = train(
+        TD3Config(
+            total_timesteps=300,
+            learning_starts=200,
+            eval_every=300,
+            batch_size=32,
+            progress=False,
+            out=str(tmp_path / "teacher"),
+        )
+    )
+    argv = [
+        "demo",
+        "--teacher",
+        str(teacher),
+        "--total-timesteps",
+        "500",
+        "--episodes",
+        "2",
+        "--out",
+        str(tmp_path / "d"),
+    ]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "bit-identical: yes" in text and "baseline" in text and "s3rl" in text
@@ -75,8 +112,23 @@ def test_training_demo_with_a_teacher(tmp_path, capsys):
 def test_a_reader_that_leaves_early_is_not_an_error(tmp_path):
     """`snapshotrl sweep --dry-run | head -1`: the closed pipe ends the listing quietly."""
     seeds = [str(seed) for seed in range(1, 3001)]  # more lines than a pipe buffers
-    argv = ["sweep", "--out", str(tmp_path), "--env", "Pendulum-v1", "--method", "baseline", "--seed", *seeds, "--dry-run"]
-    process = subprocess.Popen([sys.executable, "-m", "snapshotrl.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    argv = [
+        "sweep",
+        "--out",
+        str(tmp_path),
+        "--env",
+        "Pendulum-v1",
+        "--method",
+        "baseline",
+        "--seed",
+        *seeds,
+        "--dry-run",
+    ]
+    process = subprocess.Popen(
+        [sys.executable, "-m", "snapshotrl.cli", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     assert process.stdout.readline().startswith(b"new")
     process.stdout.close()
     err = process.stderr.read().decode()

@@ -18,8 +18,9 @@ from snapshotrl.demo import LinearPolicy
 def hopper_dataset():
     env = gym.make("Hopper-v4")
     policy = LinearPolicy(env, seed=0)
-    dataset = snapshotrl.collect(env, policy, episodes=4, every=10, seed=3,
-                                 value_fn=lambda obs: float(obs[0]))  # fmt: skip
+    dataset = snapshotrl.collect(
+        env, policy, episodes=4, every=10, seed=3, value_fn=lambda obs: float(obs[0])
+    )
     return dataset, policy
 
 
@@ -33,7 +34,9 @@ def test_collect_keeps_every_nth_step_of_each_episode(hopper_dataset):
     assert np.array_equal(ds.values, ds.observations[:, 0])
     assert ds.observations.shape == (len(ds), 11)
     first_of_each = ds.step_index == 0
-    assert (ds.return_so_far[first_of_each] == 0).all() and (ds.return_so_far[~first_of_each] > 0).all()
+    assert (ds.return_so_far[first_of_each] == 0).all() and (
+        ds.return_so_far[~first_of_each] > 0
+    ).all()
 
 
 def test_metadata_says_what_and_how(hopper_dataset):
@@ -45,15 +48,21 @@ def test_metadata_says_what_and_how(hopper_dataset):
     assert meta["versions"]["mujoco"] == ds.fingerprint.simulator_version
     assert meta["versions"]["gymnasium"] == gym.__version__
     assert meta["collection"] | {"created": None} == {
-        "policy": "LinearPolicy", "value_fn": "hopper_dataset.<locals>.<lambda>", "episodes": 4,
-        "every": 10, "seed": 3, "created": None,
-    }  # fmt: skip
+        "policy": "LinearPolicy",
+        "value_fn": "hopper_dataset.<locals>.<lambda>",
+        "episodes": 4,
+        "every": 10,
+        "seed": 3,
+        "created": None,
+    }
 
 
 def test_collect_is_reproducible_with_a_random_policy():
     def make():
         env = gym.make("HalfCheetah-v5", max_episode_steps=60)
-        return snapshotrl.collect(env, lambda obs: env.action_space.sample(), episodes=2, every=7, seed=11)
+        return snapshotrl.collect(
+            env, lambda obs: env.action_space.sample(), episodes=2, every=7, seed=11
+        )
 
     a, b = make(), make()
     assert bits(a._arrays["states"]) == bits(b._arrays["states"]) and a.values is None
@@ -73,7 +82,9 @@ def test_save_load_round_trip(tmp_path, hopper_dataset):
     assert len(loaded) == len(ds) and loaded.metadata == ds.metadata
     assert loaded.fingerprint == ds.fingerprint
     for name, array in ds._arrays.items():
-        assert bits(loaded._arrays[name]) == bits(array) and loaded._arrays[name].dtype == array.dtype
+        assert (
+            bits(loaded._arrays[name]) == bits(array) and loaded._arrays[name].dtype == array.dtype
+        )
     assert bits(loaded.values) == bits(ds.values)
     with np.load(path, allow_pickle=False) as archive:  # plain arrays only: nothing to unpickle
         assert all(archive[name].dtype != object for name in archive.files)
@@ -101,7 +112,9 @@ def test_verify_notices_a_wrong_snapshot(hopper_dataset):
     ds, policy = hopper_dataset
     states = ds._arrays["states"].copy()
     states[1, 3] += 1e-12  # one qpos, a hair off
-    tampered = snapshotrl.SnapshotDataset(ds.fingerprint, {**ds._arrays, "states": states}, ds.values, ds.metadata)
+    tampered = snapshotrl.SnapshotDataset(
+        ds.fingerprint, {**ds._arrays, "states": states}, ds.values, ds.metadata
+    )
     report = snapshotrl.verify(tampered, gym.make("Hopper-v4"), policy, indices=[0, 1])
     assert not report.exact
     assert any("snapshot 0" in m and "state differs" in m for m in report.mismatches)
@@ -133,10 +146,14 @@ def test_indexing(hopper_dataset):
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
 def test_non_finite_values_are_refused_at_collection(bad):
     with pytest.raises(ValueError, match="value_fn returned .* must be finite"):
-        snapshotrl.collect("Pendulum-v1", lambda obs: np.zeros(1), episodes=1, value_fn=lambda obs: bad)
+        snapshotrl.collect(
+            "Pendulum-v1", lambda obs: np.zeros(1), episodes=1, value_fn=lambda obs: bad
+        )
 
 
-@pytest.mark.parametrize("kwargs", [{"episodes": 0}, {"every": 0}, {"every": -3}, {"episodes": 2.5}, {"every": True}])
+@pytest.mark.parametrize(
+    "kwargs", [{"episodes": 0}, {"every": 0}, {"every": -3}, {"episodes": 2.5}, {"every": True}]
+)
 def test_bad_counts_are_refused(kwargs):
     with pytest.raises(ValueError, match="must be a positive integer"):
         snapshotrl.collect("Pendulum-v1", lambda obs: np.zeros(1), **kwargs)
@@ -167,9 +184,13 @@ def test_verify_reports_a_wrong_rng_state(hopper_dataset):
     ds, policy = hopper_dataset
     rng = ds._arrays["rng_states"].copy()
     rng[1, 0] ^= 1
-    tampered = snapshotrl.SnapshotDataset(ds.fingerprint, {**ds._arrays, "rng_states": rng}, ds.values, ds.metadata)
+    tampered = snapshotrl.SnapshotDataset(
+        ds.fingerprint, {**ds._arrays, "rng_states": rng}, ds.values, ds.metadata
+    )
     report = snapshotrl.verify(tampered, gym.make("Hopper-v4"), policy, indices=[0])
-    assert report.mismatches == ["snapshot 0 (episode 0, step 0): the env's RNG state differs 10 steps later"]
+    assert report.mismatches == [
+        "snapshot 0 (episode 0, step 0): the env's RNG state differs 10 steps later"
+    ]
 
 
 def test_unsupported_env_fails_before_rolling_out():
@@ -226,10 +247,24 @@ def _write(path, data: bytes):
 
 @pytest.mark.parametrize(
     "damage",
-    ["truncated", "flipped", "empty", "text", "foreign_npz", "pickle_npz", "bad_header", "wrong_shape",
-     "newer_format", "missing_entry", "unknown_dtype", "nested_header", "bad_kwargs", "list_metadata",
-     "no_snapshots"],
-)  # fmt: skip
+    [
+        "truncated",
+        "flipped",
+        "empty",
+        "text",
+        "foreign_npz",
+        "pickle_npz",
+        "bad_header",
+        "wrong_shape",
+        "newer_format",
+        "missing_entry",
+        "unknown_dtype",
+        "nested_header",
+        "bad_kwargs",
+        "list_metadata",
+        "no_snapshots",
+    ],
+)
 def test_bad_files_raise_a_clear_error(tmp_path, hopper_dataset, damage):
     ds, _ = hopper_dataset
     good = tmp_path / "good.npz"
@@ -266,7 +301,12 @@ def test_bad_files_raise_a_clear_error(tmp_path, hopper_dataset, damage):
             contents["header"] = np.array("[" * 100_000 + "]" * 100_000)
         elif damage == "no_snapshots":
             for name in contents:
-                if name not in ("header", "episode_returns", "episode_lengths", "episode_terminated"):
+                if name not in (
+                    "header",
+                    "episode_returns",
+                    "episode_lengths",
+                    "episode_terminated",
+                ):
                     contents[name] = contents[name][:0]
         else:
             change = {

@@ -21,7 +21,10 @@ def test_example_runs(tmp_path, script, extra):
         pytest.importorskip("stable_baselines3")
     result = subprocess.run(
         [sys.executable, str(EXAMPLES / script), "--steps", "500", "--phase-steps", "250", *extra],
-        capture_output=True, text=True, cwd=tmp_path, timeout=300,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr[-2000:]
     assert "started from snapshots" in result.stdout

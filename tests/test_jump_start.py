@@ -41,8 +41,19 @@ def test_the_student_takes_over_exactly_where_the_teacher_stops():
 
 
 def test_the_roll_in_shrinks_stage_by_stage_and_ends_with_the_phase():
-    wrapped = JumpStart(gym.make("Pendulum-v1"), lambda obs: np.zeros(1), horizon=90, stages=3, phase_steps=300)
-    assert [wrapped.rollin_steps(s) for s in (0, 99, 100, 199, 200, 299, 300, 10_000)] == [90, 90, 60, 60, 30, 30, 0, 0]
+    wrapped = JumpStart(
+        gym.make("Pendulum-v1"), lambda obs: np.zeros(1), horizon=90, stages=3, phase_steps=300
+    )
+    assert [wrapped.rollin_steps(s) for s in (0, 99, 100, 199, 200, 299, 300, 10_000)] == [
+        90,
+        90,
+        60,
+        60,
+        30,
+        30,
+        0,
+        0,
+    ]
     assert JumpStart(gym.make("Pendulum-v1"), lambda o: np.zeros(1)).horizon == 100  # half of 200
     # Pendulum's 200-step limit counts the roll-in: the student gets the rest of the episode.
     obs, info = wrapped.reset(seed=0)
@@ -50,7 +61,11 @@ def test_the_roll_in_shrinks_stage_by_stage_and_ends_with_the_phase():
     while not truncated:
         *_, truncated, info = wrapped.step(np.zeros(1))
         steps += 1
-    assert steps == 200 - 90 and info["phase_episode"]["l"] == 110 and info["phase_episode"]["teacher_steps"] == 90
+    assert (
+        steps == 200 - 90
+        and info["phase_episode"]["l"] == 110
+        and info["phase_episode"]["teacher_steps"] == 90
+    )
 
 
 def test_phase_episodes_are_kept_apart_from_real_ones():
@@ -68,20 +83,27 @@ def test_phase_episodes_are_kept_apart_from_real_ones():
     assert "episode" not in first and first["phase_episode"]["l"] == 150
     assert first["phase_episode"]["inner"]["l"] == 200
     assert first["phase_episode"]["inner"]["r"] == pytest.approx(
-        first["phase_episode"]["r"] + first["phase_episode"]["teacher_return"], rel=1e-6)
+        first["phase_episode"]["r"] + first["phase_episode"]["teacher_return"], rel=1e-6
+    )
     assert second["phase_episode"]["l"] == 10
-    assert "phase_episode" not in records[2] and records[2]["episode"]["l"] == 200  # after the phase: plain
+    assert (
+        "phase_episode" not in records[2] and records[2]["episode"]["l"] == 200
+    )  # after the phase: plain
 
 
 def test_a_teacher_that_falls_during_the_roll_in_leaves_a_plain_start():
-    falling = JumpStart(gym.make("Hopper-v4"), lambda obs: np.ones(3), horizon=400, phase_steps=1000)
+    falling = JumpStart(
+        gym.make("Hopper-v4"), lambda obs: np.ones(3), horizon=400, phase_steps=1000
+    )
     obs, info = falling.reset(seed=0)
     assert info["jump_start"]["steps"] == 0
     assert falling.unwrapped.data.time == 0.0  # a fresh reset, not the fallen state
 
 
 def test_state_dict_resumes_the_curriculum_and_the_episode():
-    make = lambda: JumpStart(gym.make("Pendulum-v1"), lambda obs: np.zeros(1), horizon=40, phase_steps=500)  # noqa: E731
+    make = lambda: JumpStart(
+        gym.make("Pendulum-v1"), lambda obs: np.zeros(1), horizon=40, phase_steps=500
+    )  # noqa: E731
     a = make()
     a.reset(seed=0)
     for _ in range(30):
@@ -91,9 +113,13 @@ def test_state_dict_resumes_the_curriculum_and_the_episode():
     assert b.state_dict() == a.state_dict() and b.rollin_steps() == a.rollin_steps()
 
 
-@pytest.mark.parametrize("bad", [{"horizon": 0}, {"horizon": 200}, {"stages": 0}, {"phase_steps": -1}])
+@pytest.mark.parametrize(
+    "bad", [{"horizon": 0}, {"horizon": 200}, {"stages": 0}, {"phase_steps": -1}]
+)
 def test_bad_settings_fail_clearly(bad):
-    with pytest.raises(ValueError, match="horizon|student" if "horizon" in bad else next(iter(bad))):
+    with pytest.raises(
+        ValueError, match="horizon|student" if "horizon" in bad else next(iter(bad))
+    ):
         JumpStart(gym.make("Pendulum-v1"), lambda obs: np.zeros(1), **bad)
     with pytest.raises(TypeError, match="policy"):
         JumpStart(gym.make("Pendulum-v1"), "builtin")

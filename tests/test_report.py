@@ -29,7 +29,9 @@ def test_the_95_percent_intervals_contain_the_true_mean_about_95_percent_of_the_
     rng = np.random.default_rng(0)
     truth, hits, trials = 0.5, {"Mean": 0, "IQM": 0}, 40
     for trial in range(trials):
-        scores = rng.normal(truth, 0.1, size=(10, 3))  # 10 seeds x 3 envs, symmetric: IQM's truth is 0.5 too
+        scores = rng.normal(
+            truth, 0.1, size=(10, 3)
+        )  # 10 seeds x 3 envs, symmetric: IQM's truth is 0.5 too
         estimates = report.interval_estimates({"m": scores}, reps=300, seed=trial)["m"]
         for name in hits:
             point, low, high = (float(np.ravel(a)[0]) for a in estimates[name])
@@ -41,7 +43,9 @@ def test_the_95_percent_intervals_contain_the_true_mean_about_95_percent_of_the_
 
 def test_intervals_of_curves_are_per_step():
     steps = 7
-    curves = np.broadcast_to(np.linspace(0, 1, steps), (5, 2, steps)) + np.random.default_rng(1).normal(0, 0.01, (5, 2, steps))
+    curves = np.broadcast_to(np.linspace(0, 1, steps), (5, 2, steps)) + np.random.default_rng(
+        1
+    ).normal(0, 0.01, (5, 2, steps))
     point, low, high = report.interval_estimates({"m": curves}, reps=200)["m"]["Mean"]
     assert point.shape == low.shape == high.shape == (steps,)
     np.testing.assert_allclose(point, np.linspace(0, 1, steps), atol=0.02)
@@ -60,7 +64,12 @@ def test_sample_efficiency_ratio_of_a_method_twice_as_fast():
     baseline = np.minimum(steps / 200_000, 1.0)
     twice_as_fast = np.minimum(steps / 100_000, 1.0)
     ratio = report.sample_efficiency_ratio(steps, baseline, twice_as_fast, window=1)
-    assert (ratio["target"], ratio["baseline_steps"], ratio["method_steps"], ratio["ratio"]) == (1.0, 200_000, 100_000, 2.0)
+    assert (ratio["target"], ratio["baseline_steps"], ratio["method_steps"], ratio["ratio"]) == (
+        1.0,
+        200_000,
+        100_000,
+        2.0,
+    )
     half = report.sample_efficiency_ratio(steps, baseline, twice_as_fast, fraction=0.5, window=1)
     assert (half["baseline_steps"], half["method_steps"], half["ratio"]) == (100_000, 50_000, 2.0)
     # Slower: a ratio below 1. Never there: an upper bound, marked as such.
@@ -75,13 +84,18 @@ def test_sample_efficiency_ratio_of_a_method_twice_as_fast():
 
 
 def test_scores_are_normalised_between_random_and_teacher():
-    np.testing.assert_allclose(report.normalise(np.array([-50.0, 0.0, 1000.0]), random=0.0, teacher=1000.0), [-0.05, 0, 1])
+    np.testing.assert_allclose(
+        report.normalise(np.array([-50.0, 0.0, 1000.0]), random=0.0, teacher=1000.0), [-0.05, 0, 1]
+    )
 
 
 # --------------------------------------------------------------------------------------
 # A whole report from fixture runs
 
-REFERENCES = {"Hopper-v4": {"random": 20.0, "teacher": 3500.0}, "Walker2d-v4": {"random": 0.0, "teacher": 4000.0}}
+REFERENCES = {
+    "Hopper-v4": {"random": 20.0, "teacher": 3500.0},
+    "Walker2d-v4": {"random": 0.0, "teacher": 4000.0},
+}
 STEPS = np.arange(0, 200_001, 5_000)
 
 
@@ -89,8 +103,17 @@ def write_run(root, env, method, seed, curve, *, tag="", config=None, sources=No
     name = f"{env}__td3__{method}__seed{seed}" + (f"__{tag}" if tag else "")
     run_dir = root / name
     run_dir.mkdir(parents=True)
-    settings = {"algorithm": "td3", "env_id": env, "method": method, "seed": seed, "total_timesteps": total,
-                "phase_steps": 50_000, "clusters": 6, "truncate": 100, **(config or {})}  # fmt: skip
+    settings = {
+        "algorithm": "td3",
+        "env_id": env,
+        "method": method,
+        "seed": seed,
+        "total_timesteps": total,
+        "phase_steps": 50_000,
+        "clusters": 6,
+        "truncate": 100,
+        **(config or {}),
+    }
     (run_dir / "config.json").write_text(json.dumps(settings))
     (run_dir / "versions.json").write_text(json.dumps({"snapshotrl": "test"}))
     ref = REFERENCES[env]
@@ -109,8 +132,15 @@ def write_run(root, env, method, seed, curve, *, tag="", config=None, sources=No
 def fixture_runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("runs")
     rng = np.random.default_rng(0)
-    speed = {"baseline": 150_000, "baseline+stt": 160_000, "srl": 120_000, "srl+sc": 110_000, "srl+stt": 90_000,
-             "s3rl": 75_000, "jsrl": 100_000}  # steps to the plateau: s3rl twice as fast as the baseline
+    speed = {
+        "baseline": 150_000,
+        "baseline+stt": 160_000,
+        "srl": 120_000,
+        "srl+sc": 110_000,
+        "srl+stt": 90_000,
+        "s3rl": 75_000,
+        "jsrl": 100_000,
+    }  # steps to the plateau: s3rl twice as fast as the baseline
     for env in REFERENCES:
         for method, to_plateau in speed.items():
             if env != "Hopper-v4" and method not in ("baseline", "s3rl"):
@@ -120,19 +150,53 @@ def fixture_runs(tmp_path_factory):
                 write_run(root, env, method, seed, curve)
     for k, scale in ((2, 0.6), (10, 0.9)):
         for seed in (1, 2, 3):
-            write_run(root, "Hopper-v4", "s3rl", seed, scale * np.minimum(STEPS / 75_000, 1.0), tag=f"K{k}",
-                      config={"clusters": k})  # fmt: skip
+            write_run(
+                root,
+                "Hopper-v4",
+                "s3rl",
+                seed,
+                scale * np.minimum(STEPS / 75_000, 1.0),
+                tag=f"K{k}",
+                config={"clusters": k},
+            )
     for t in (50, 200):
-        write_run(root, "Hopper-v4", "s3rl", 1, 0.7 * np.minimum(STEPS / 75_000, 1.0), tag=f"T{t}", config={"truncate": t})
+        write_run(
+            root,
+            "Hopper-v4",
+            "s3rl",
+            1,
+            0.7 * np.minimum(STEPS / 75_000, 1.0),
+            tag=f"T{t}",
+            config={"truncate": t},
+        )
     for teacher, level in (("weak", 1200.0), ("mid", 2400.0)):
-        write_run(root, "Hopper-v4", "s3rl", 1, level / 3500 * np.minimum(STEPS / 75_000, 1.0), tag=f"teacher-{teacher}",
-                  sources={"teacher": f"{teacher}.pt", "teacher_episode_return": level})  # fmt: skip
+        write_run(
+            root,
+            "Hopper-v4",
+            "s3rl",
+            1,
+            level / 3500 * np.minimum(STEPS / 75_000, 1.0),
+            tag=f"teacher-{teacher}",
+            sources={"teacher": f"{teacher}.pt", "teacher_episode_return": level},
+        )
     (root / "Hopper-v4__td3__s3rl__seed1").joinpath("sources.json").write_text(
-        json.dumps({"teacher": "builtin", "teacher_episode_return": 3500.0}))
-    write_run(root, "Walker2d-v4", "s3rl", 4, np.zeros(10))  # killed at 45k steps: left out, and said so
+        json.dumps({"teacher": "builtin", "teacher_episode_return": 3500.0})
+    )
+    write_run(
+        root, "Walker2d-v4", "s3rl", 4, np.zeros(10)
+    )  # killed at 45k steps: left out, and said so
     (root / "Hopper-v4__td3__baseline__seed2" / "versions.json").write_text(
-        json.dumps({"snapshotrl": "test", "torch": "2.13.0", "snapshotrl_commit": "abcdef0123",
-                    "resumed_with": [{"snapshotrl": "test", "torch": "2.14.0", "snapshotrl_commit": "9876543210"}]}))
+        json.dumps(
+            {
+                "snapshotrl": "test",
+                "torch": "2.13.0",
+                "snapshotrl_commit": "abcdef0123",
+                "resumed_with": [
+                    {"snapshotrl": "test", "torch": "2.14.0", "snapshotrl_commit": "9876543210"}
+                ],
+            }
+        )
+    )
     return root
 
 
@@ -140,17 +204,45 @@ def test_a_report_from_fixture_runs_has_every_table_and_figure(fixture_runs, tmp
     refs = tmp_path / "refs.json"
     refs.write_text(json.dumps(REFERENCES))
     out = tmp_path / "report"
-    assert main(["report", str(fixture_runs), "--out", str(out), "--reps", "200", "--references", str(refs)]) == 0
+    assert (
+        main(
+            [
+                "report",
+                str(fixture_runs),
+                "--out",
+                str(out),
+                "--reps",
+                "200",
+                "--references",
+                str(refs),
+            ]
+        )
+        == 0
+    )
     text = (out / "report.md").read_text()
-    for heading in ("## How the numbers are made", "### Final scores per env", "### Against the baseline",
-                    "### What the numbers show, env by env", "### Next to the paper", "### Figures"):  # fmt: skip
+    for heading in (
+        "## How the numbers are made",
+        "### Final scores per env",
+        "### Against the baseline",
+        "### What the numbers show, env by env",
+        "### Next to the paper",
+        "### Figures",
+    ):
         assert heading in text, heading
     assert "(return − random) / (teacher − random)" in text
     assert "`Walker2d-v4__td3__s3rl__seed4` (45,000 of 200,000 steps)" in text
-    assert ("- snapshotrl test, torch 2.13.0: 1 run\n  - snapshotrl commits: abcdef0 (1)\n"
-            "  - Hopper-v4__td3__baseline__seed2 resumed with torch 2.14.0, commit 9876543\n") in text
-    for figure in ("td3_learning_curves.png", "td3_aggregate.png", "td3_ablation.png", "td3_sweep_K.png",
-                   "td3_sweep_T.png", "td3_sweep_teacher.png"):  # fmt: skip
+    assert (
+        "- snapshotrl test, torch 2.13.0: 1 run\n  - snapshotrl commits: abcdef0 (1)\n"
+        "  - Hopper-v4__td3__baseline__seed2 resumed with torch 2.14.0, commit 9876543\n"
+    ) in text
+    for figure in (
+        "td3_learning_curves.png",
+        "td3_aggregate.png",
+        "td3_ablation.png",
+        "td3_sweep_K.png",
+        "td3_sweep_T.png",
+        "td3_sweep_teacher.png",
+    ):
         assert (out / figure).stat().st_size > 10_000, figure
         assert f"]({figure})" in text, figure
 
@@ -197,8 +289,12 @@ def test_runs_are_known_by_their_config_not_their_directory_name(tmp_path):
     root = tmp_path / "runs"
     curve = np.linspace(0, 0.5, len(STEPS))
     write_run(root, "Hopper-v4", "s3rl", 1, curve)
-    write_run(root, "Hopper-v4", "s3rl", 2, curve, config={"clusters": 3})  # an untagged name, but K=3
-    write_run(root, "Hopper-v4", "baseline", 1, curve, config={"init_from": "teacher.pt"})  # a teacher's fine-tuning
+    write_run(
+        root, "Hopper-v4", "s3rl", 2, curve, config={"clusters": 3}
+    )  # an untagged name, but K=3
+    write_run(
+        root, "Hopper-v4", "baseline", 1, curve, config={"init_from": "teacher.pt"}
+    )  # a teacher's fine-tuning
     runs = report.find_runs([root])
     assert sorted(r.variant for r in runs) == ["s3rl", "s3rl [K3]"]
     assert all(r.finished for r in runs)
@@ -219,11 +315,16 @@ def test_a_smoke_test_run_left_in_the_folder_does_not_cut_the_others(tmp_path):
         for seed in (1, 2):
             write_run(root, "Hopper-v4", method, seed, 0.8 * np.minimum(STEPS / speed, 1.0))
     write_run(root, "Hopper-v4", "jsrl", 1, np.array([0.0, 0.01]), total=5_000)
-    (root / "Hopper-v4__td3__jsrl__seed1" / "done.json").write_text('{"steps": 5000, "total_timesteps": 5000}')
+    (root / "Hopper-v4__td3__jsrl__seed1" / "done.json").write_text(
+        '{"steps": 5000, "total_timesteps": 5000}'
+    )
     refs = tmp_path / "refs.json"
     refs.write_text(json.dumps(REFERENCES))
     out = tmp_path / "report"
-    assert main(["report", str(root), "--out", str(out), "--reps", "100", "--references", str(refs)]) == 0
+    assert (
+        main(["report", str(root), "--out", str(out), "--reps", "100", "--references", str(refs)])
+        == 0
+    )
     text = (out / "report.md").read_text()
     assert "left out (1):** `Hopper-v4__td3__jsrl__seed1` (5,000 steps)" in text
     assert "| s3rl | Hopper-v4 | 1, 2 | 200,000 |" in text
@@ -233,15 +334,27 @@ def test_a_smoke_test_run_left_in_the_folder_does_not_cut_the_others(tmp_path):
     lines = sparse.read_text().splitlines()
     sparse.write_text("\n".join([lines[0], *lines[1::2]]) + "\n")
     scores = report.build_scores(report.find_runs([root]), REFERENCES, "td3")
-    assert scores.steps.tolist() == STEPS[::2].tolist() and [r.path.name for r in scores.too_short] == [
-        "Hopper-v4__td3__jsrl__seed1"]
+    assert scores.steps.tolist() == STEPS[::2].tolist() and [
+        r.path.name for r in scores.too_short
+    ] == ["Hopper-v4__td3__jsrl__seed1"]
 
 
 def test_runs_that_differ_only_in_their_dataset_are_two_variants(tmp_path):
     curve = np.linspace(0, 0.5, len(STEPS))
     write_run(tmp_path, "Hopper-v4", "s3rl", 1, curve)
-    write_run(tmp_path, "Hopper-v4", "s3rl", 1, curve, tag="snapshots-mine", sources={"snapshots": "data/mine.npz"})
-    assert sorted(r.variant for r in report.find_runs([tmp_path])) == ["s3rl", "s3rl [snapshots-mine]"]
+    write_run(
+        tmp_path,
+        "Hopper-v4",
+        "s3rl",
+        1,
+        curve,
+        tag="snapshots-mine",
+        sources={"snapshots": "data/mine.npz"},
+    )
+    assert sorted(r.variant for r in report.find_runs([tmp_path])) == [
+        "s3rl",
+        "s3rl [snapshots-mine]",
+    ]
 
 
 def test_a_baseline_asked_for_by_name_must_be_there(tmp_path, capsys):
@@ -252,9 +365,20 @@ def test_a_baseline_asked_for_by_name_must_be_there(tmp_path, capsys):
 
 
 def test_variants_sort_by_method_then_by_number():
-    variants = [report.Variant("s3rl", ("K10",)), report.Variant("jsrl"), report.Variant("s3rl", ("K2",)),
-                report.Variant("s3rl"), report.Variant("baseline")]
-    assert [v.name for v in report._variant_order(variants)] == ["baseline", "s3rl", "s3rl [K2]", "s3rl [K10]", "jsrl"]
+    variants = [
+        report.Variant("s3rl", ("K10",)),
+        report.Variant("jsrl"),
+        report.Variant("s3rl", ("K2",)),
+        report.Variant("s3rl"),
+        report.Variant("baseline"),
+    ]
+    assert [v.name for v in report._variant_order(variants)] == [
+        "baseline",
+        "s3rl",
+        "s3rl [K2]",
+        "s3rl [K10]",
+        "jsrl",
+    ]
 
 
 def test_a_variant_is_named_as_the_report_always_named_it(tmp_path):
@@ -263,11 +387,19 @@ def test_a_variant_is_named_as_the_report_always_named_it(tmp_path):
     write_run(tmp_path, "Hopper-v4", "s3rl", 2, curve, config={"clusters": 3, "truncate": 50})
     write_run(tmp_path, "Hopper-v4", "s3rl", 3, curve, sources={"teacher": "weak.pt"})
     untagged, tagged, teacher = sorted(report.find_runs([tmp_path]), key=lambda r: r.seed)
-    assert (untagged.kind.name, tagged.kind.name, teacher.kind.name) == ("s3rl", "s3rl [K3, T50]", "s3rl [teacher-weak]")
+    assert (untagged.kind.name, tagged.kind.name, teacher.kind.name) == (
+        "s3rl",
+        "s3rl [K3, T50]",
+        "s3rl [teacher-weak]",
+    )
     assert untagged.kind == report.Variant("s3rl") and untagged.variant == "s3rl"
-    assert tagged.kind == report.Variant("s3rl", ("K3", "T50")) and tagged.variant == "s3rl [K3, T50]"
+    assert (
+        tagged.kind == report.Variant("s3rl", ("K3", "T50")) and tagged.variant == "s3rl [K3, T50]"
+    )
     # What tells a variant apart is data, not something to read back out of its name.
-    assert tagged.kind.settings == {"clusters": 3, "truncate": 50} and teacher.kind.settings == {"teacher": "weak.pt"}
+    assert tagged.kind.settings == {"clusters": 3, "truncate": 50} and teacher.kind.settings == {
+        "teacher": "weak.pt"
+    }
     assert teacher.kind.varies_only("teacher") and not tagged.kind.varies_only("clusters")
 
 
@@ -275,17 +407,38 @@ def test_short_runs_are_not_set_next_to_the_paper_at_step_zero(tmp_path):
     root = tmp_path / "runs"
     for method in ("baseline", "s3rl"):
         write_run(root, "Hopper-v4", method, 1, np.linspace(0, 0.3, 5), total=20_000)
-        (root / f"Hopper-v4__td3__{method}__seed1" / "done.json").write_text('{"steps": 20000, "total_timesteps": 20000}')
+        (root / f"Hopper-v4__td3__{method}__seed1" / "done.json").write_text(
+            '{"steps": 20000, "total_timesteps": 20000}'
+        )
     refs = tmp_path / "refs.json"
     refs.write_text(json.dumps(REFERENCES))
-    assert main(["report", str(root), "--out", str(tmp_path / "r"), "--reps", "50", "--references", str(refs)]) == 0
+    assert (
+        main(
+            [
+                "report",
+                str(root),
+                "--out",
+                str(tmp_path / "r"),
+                "--reps",
+                "50",
+                "--references",
+                str(refs),
+            ]
+        )
+        == 0
+    )
     text = (tmp_path / "r" / "report.md").read_text()
-    assert "Not compared: the paper's curves are digitised every" in text and "these runs end at 20,000" in text
+    assert (
+        "Not compared: the paper's curves are digitised every" in text
+        and "these runs end at 20,000" in text
+    )
 
 
 def test_runs_of_the_papers_length_are_set_next_to_it():
     steps = np.arange(0, 1_000_001, 5_000)
-    scores = report.Scores("td3", steps, {"s3rl": {"Hopper-v4": np.full((2, len(steps)), 0.5)}}, {}, {})
+    scores = report.Scores(
+        "td3", steps, {"s3rl": {"Hopper-v4": np.full((2, len(steps)), 0.5)}}, {}, {}
+    )
     text = "\n".join(report._paper_comparison(scores, ["s3rl"], "baseline"))
     assert "digitised at 948,100 steps" in text and "| s3rl | 0.50 |" in text
 
@@ -295,14 +448,19 @@ def test_every_curve_of_the_learning_curves_is_named_in_a_legend(tmp_path, monke
     # alone left it unnamed (the reproduction's jsrl on Hopper, after HalfCheetah).
     import matplotlib.figure
 
-    for env, methods in (("Hopper-v4", ("baseline", "s3rl")), ("Walker2d-v4", ("baseline", "s3rl", "jsrl"))):
+    for env, methods in (
+        ("Hopper-v4", ("baseline", "s3rl")),
+        ("Walker2d-v4", ("baseline", "s3rl", "jsrl")),
+    ):
         for method in methods:
             for seed in (1, 2):
                 write_run(tmp_path, env, method, seed, np.minimum(STEPS / 100_000, 1.0))
     scores = report.build_scores(report.find_runs([tmp_path]), REFERENCES, "td3")
     shown = []
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda fig, *a, **k: shown.append(fig))
-    report.plot_env_curves(scores, ["baseline", "s3rl", "jsrl"], REFERENCES, tmp_path / "curves.png")
+    report.plot_env_curves(
+        scores, ["baseline", "s3rl", "jsrl"], REFERENCES, tmp_path / "curves.png"
+    )
     (fig,) = shown
     first = fig.axes[0].get_legend()
     for ax in fig.axes:
@@ -338,7 +496,21 @@ def test_a_report_needs_no_torch(fixture_runs, tmp_path):
     refs = tmp_path / "refs.json"
     refs.write_text(json.dumps(REFERENCES))
     out = tmp_path / "report"
-    argv = ["report", str(fixture_runs), "--out", str(out), "--reps", "20", "--references", str(refs)]
-    done = subprocess.run([sys.executable, "-c", NO_TORCH, *argv], capture_output=True, text=True, timeout=600)
+    argv = [
+        "report",
+        str(fixture_runs),
+        "--out",
+        str(out),
+        "--reps",
+        "20",
+        "--references",
+        str(refs),
+    ]
+    done = subprocess.run(
+        [sys.executable, "-c", NO_TORCH, *argv], capture_output=True, text=True, timeout=600
+    )
     assert done.returncode == 0, done.stderr
-    assert "### Against the baseline" in (out / "report.md").read_text() and (out / "td3_sweep_K.png").exists()
+    assert (
+        "### Against the baseline" in (out / "report.md").read_text()
+        and (out / "td3_sweep_K.png").exists()
+    )

@@ -38,7 +38,9 @@ def test_never_worse_than_scikit_learn(seed):
     sklearn_cluster = pytest.importorskip("sklearn.cluster")
     rng = np.random.default_rng(seed)
     n = int(rng.integers(50, 3000))
-    values = np.concatenate([rng.normal(loc, scale, size=n // 3) for loc, scale in rng.uniform(0, 100, (3, 2))])
+    values = np.concatenate(
+        [rng.normal(loc, scale, size=n // 3) for loc, scale in rng.uniform(0, 100, (3, 2))]
+    )
     for k in (2, 6, 9):
         ours = within_cluster_sse(values, kmeans_1d(values, k)[0])
         theirs = sklearn_cluster.KMeans(k, n_init=10, random_state=seed).fit(values.reshape(-1, 1))
@@ -98,7 +100,9 @@ def test_samplers_are_seeded_and_reproducible():
     u, v = UniformSampler(36, seed=7), UniformSampler(36, seed=7)
     draws = [u.sample() for _ in range(50)]
     assert draws == [v.sample() for _ in range(50)] and max(draws) < 36
-    assert [ClusterSampler(labels, seed=8).sample() for _ in range(50)] != [a.sample() for _ in range(50)]
+    assert [ClusterSampler(labels, seed=8).sample() for _ in range(50)] != [
+        a.sample() for _ in range(50)
+    ]
 
 
 def test_samplers_refuse_empty_input():

@@ -36,7 +36,9 @@ def int_fields():
                 yield algo, config, f
 
 
-@pytest.mark.parametrize(("algo", "config", "f"), list(int_fields()), ids=lambda x: getattr(x, "name", str(x)))
+@pytest.mark.parametrize(
+    ("algo", "config", "f"), list(int_fields()), ids=lambda x: getattr(x, "name", str(x))
+)
 def test_the_cli_and_the_sweep_take_the_same_integers(algo, config, f):
     low = minimum_of(f)
     parser = argparse.ArgumentParser(exit_on_error=False)
@@ -62,21 +64,40 @@ def test_learning_starts_may_be_zero_everywhere(capsys):
 def test_every_setting_has_a_kind_and_the_kinds_decide_tags_and_resumes():
     config = CONFIGS["td3"]
     kinds = {f.name: kind_of(f) for f in dataclasses.fields(config)}
-    assert kinds["seed"] == IDENTITY and kinds["total_timesteps"] == LENGTH and kinds["eval_every"] == PROTOCOL
-    assert kinds["threads"] == EXECUTION and kinds["clusters"] == METHOD and kinds["learning_rate"] == "hyper"
+    assert (
+        kinds["seed"] == IDENTITY
+        and kinds["total_timesteps"] == LENGTH
+        and kinds["eval_every"] == PROTOCOL
+    )
+    assert (
+        kinds["threads"] == EXECUTION
+        and kinds["clusters"] == METHOD
+        and kinds["learning_rate"] == "hyper"
+    )
     # A tag for a method setting the method uses and for a hyper-parameter; none for the rest.
-    assert variant_tag("td3", {"method": "s3rl", "clusters": 3, "eval_every": 1000, "threads": 2}) == "K3"
-    assert variant_tag("td3", {"method": "baseline", "clusters": 3, "batch_size": 32}) == "batch_size32"
+    assert (
+        variant_tag("td3", {"method": "s3rl", "clusters": 3, "eval_every": 1000, "threads": 2})
+        == "K3"
+    )
+    assert (
+        variant_tag("td3", {"method": "baseline", "clusters": 3, "batch_size": 32})
+        == "batch_size32"
+    )
     # A resume may change how a run is executed and extend it; nothing else.
     before = record(config(), "td3")
     assert conflicting_settings(before, {**before, "threads": 4, "device": "cuda"}, config) == []
     assert conflicting_settings(before, {**before, "total_timesteps": 2_000_000}, config) == []
-    assert conflicting_settings(before, {**before, "total_timesteps": 10}, config) == ["total_timesteps"]
-    assert conflicting_settings(before, {**before, "eval_every": 10, "seed": 9}, config) == ["eval_every", "seed"]
-    ppo = CONFIGS["ppo"]  # its learning-rate schedule spans the run: not even an extension
-    assert conflicting_settings(record(ppo(), "ppo"), record(ppo(total_timesteps=2_000_000), "ppo"), ppo) == [
+    assert conflicting_settings(before, {**before, "total_timesteps": 10}, config) == [
         "total_timesteps"
     ]
+    assert conflicting_settings(before, {**before, "eval_every": 10, "seed": 9}, config) == [
+        "eval_every",
+        "seed",
+    ]
+    ppo = CONFIGS["ppo"]  # its learning-rate schedule spans the run: not even an extension
+    assert conflicting_settings(
+        record(ppo(), "ppo"), record(ppo(total_timesteps=2_000_000), "ppo"), ppo
+    ) == ["total_timesteps"]
 
 
 def test_config_json_holds_no_machine_path(tmp_path):
@@ -86,17 +107,53 @@ def test_config_json_holds_no_machine_path(tmp_path):
 
 
 def test_train_takes_every_hyper_parameter_with_set(tmp_path, capsys):
-    argv = ["train", "--env", "Pendulum-v1", "--method", "baseline", "--total-timesteps", "300", "--eval-every",
-            "300", "--set", "learning_starts=100", "--set", "batch_size=16", "--threads", "1", "--out", str(tmp_path)]  # fmt: skip
+    argv = [
+        "train",
+        "--env",
+        "Pendulum-v1",
+        "--method",
+        "baseline",
+        "--total-timesteps",
+        "300",
+        "--eval-every",
+        "300",
+        "--set",
+        "learning_starts=100",
+        "--set",
+        "batch_size=16",
+        "--threads",
+        "1",
+        "--out",
+        str(tmp_path),
+    ]
     assert main(argv) == 0
     run = RunDir(next(tmp_path.glob("Pendulum-v1__td3__baseline__seed1")))
     config = run.read_config()
-    assert config["learning_starts"] == 100 and config["batch_size"] == 16 and config["threads"] == 1
+    assert (
+        config["learning_starts"] == 100 and config["batch_size"] == 16 and config["threads"] == 1
+    )
     assert "out" not in config and run.finished()
     capsys.readouterr()
-    assert main(["train", "--env", "Pendulum-v1", "--seed", "2", "--set", "seed=3", "--out", str(tmp_path)]) == 2
+    assert (
+        main(
+            [
+                "train",
+                "--env",
+                "Pendulum-v1",
+                "--seed",
+                "2",
+                "--set",
+                "seed=3",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 2
+    )
     assert "given both as a flag and with --set" in capsys.readouterr().err
-    assert main(["train", "--env", "Pendulum-v1", "--set", "policy_lr=1", "--out", str(tmp_path)]) == 2
+    assert (
+        main(["train", "--env", "Pendulum-v1", "--set", "policy_lr=1", "--out", str(tmp_path)]) == 2
+    )
     assert "td3 has no setting policy_lr" in capsys.readouterr().err
 
 

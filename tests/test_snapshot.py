@@ -8,7 +8,15 @@ import pickle
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import CLASSIC_IDS, MUJOCO_IDS, advance, bits, first_difference, random_actions, rollout
+from conftest import (
+    CLASSIC_IDS,
+    MUJOCO_IDS,
+    advance,
+    bits,
+    first_difference,
+    random_actions,
+    rollout,
+)
 
 import snapshotrl
 from snapshotrl import simulators
@@ -128,7 +136,10 @@ def test_rng_state_round_trips_after_32_bit_draws(hopper):
     snap = snapshotrl.capture(hopper)
     target = gym.make("Hopper-v4")
     snapshotrl.restore(target, snap)
-    assert target.unwrapped.np_random.bit_generator.state == hopper.unwrapped.np_random.bit_generator.state
+    assert (
+        target.unwrapped.np_random.bit_generator.state
+        == hopper.unwrapped.np_random.bit_generator.state
+    )
 
 
 def test_rng_dict_fallback_encodes_like_the_fast_path(hopper):
@@ -290,13 +301,18 @@ def test_capture_before_reset_is_refused(hopper):
     ("target", "message"),
     [
         (lambda: gym.make("Hopper-v5"), r"env id: 'Hopper-v4' in the snapshot, 'Hopper-v5'"),
-        (lambda: gym.make("Hopper-v4", terminate_when_unhealthy=False),
-         "env kwarg terminate_when_unhealthy: True in the snapshot, False in the env"),
+        (
+            lambda: gym.make("Hopper-v4", terminate_when_unhealthy=False),
+            "env kwarg terminate_when_unhealthy: True in the snapshot, False in the env",
+        ),
         (lambda: gym.make("Hopper-v4", max_episode_steps=500), "time limit"),
         (lambda: gym.make("Walker2d-v4"), "state size: 58 in the snapshot, 91"),
-        (lambda: gym.wrappers.FlattenObservation(gym.make("Hopper-v4")), "observation wrappers: ()"),
+        (
+            lambda: gym.wrappers.FlattenObservation(gym.make("Hopper-v4")),
+            "observation wrappers: ()",
+        ),
     ],
-)  # fmt: skip
+)
 def test_restoring_into_a_different_env_says_what_differs(hopper, target, message):
     advance(hopper, 2, seed=0)
     snap = snapshotrl.capture(hopper)
@@ -347,7 +363,9 @@ def test_mujoco_env_classes_outside_gymnasium_must_opt_in():
 
     env = HopperWithGoal()
     env.reset(seed=0)
-    with pytest.raises(snapshotrl.UnsupportedEnvError, match="HopperWithGoal.*snapshot_derived_fields"):
+    with pytest.raises(
+        snapshotrl.UnsupportedEnvError, match="HopperWithGoal.*snapshot_derived_fields"
+    ):
         snapshotrl.capture(env)
 
     class PlainHopper(HopperEnv):

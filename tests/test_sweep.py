@@ -9,40 +9,74 @@ import numpy as np
 import pytest
 
 from snapshotrl.cli import main
-from snapshotrl.sweep import Cell, conflicts, grid, load_sweep, preflight, run_cell, run_sweep, status, variant_tag
+from snapshotrl.sweep import (
+    Cell,
+    conflicts,
+    grid,
+    load_sweep,
+    preflight,
+    run_cell,
+    run_sweep,
+    status,
+    variant_tag,
+)
 
-TINY = {"total_timesteps": 600, "learning_starts": 200, "eval_every": 300, "checkpoint_every": 300,
-        "batch_size": 32, "phase_steps": 300, "truncate": 20, "eval_episodes": 1}  # fmt: skip
+TINY = {
+    "total_timesteps": 600,
+    "learning_starts": 200,
+    "eval_every": 300,
+    "checkpoint_every": 300,
+    "batch_size": 32,
+    "phase_steps": 300,
+    "truncate": 20,
+    "eval_episodes": 1,
+}
 
 
 def test_the_grid_has_each_run_once_and_names_its_variants():
-    cells = grid({"env": ["Hopper-v4", "Walker2d-v4"], "method": ["baseline", "s3rl", "jsrl"], "seed": [1, 2],
-                  "clusters": [4, 6], "jsrl_horizon": [0, 200], "teacher": ["builtin", "other/teacher-b.pt"]})  # fmt: skip
+    cells = grid(
+        {
+            "env": ["Hopper-v4", "Walker2d-v4"],
+            "method": ["baseline", "s3rl", "jsrl"],
+            "seed": [1, 2],
+            "clusters": [4, 6],
+            "jsrl_horizon": [0, 200],
+            "teacher": ["builtin", "other/teacher-b.pt"],
+        }
+    )
     names = [c.name for c in cells]
     assert len(names) == len(set(names))
     per_env_seed = {"baseline": 1, "s3rl": 2 * 2, "jsrl": 2 * 2}  # K x teacher; h x teacher
     assert len(cells) == 2 * 2 * sum(per_env_seed.values())
     assert "Hopper-v4__td3__s3rl__seed2__K4__teacher-teacher-b" in names
     assert "Walker2d-v4__td3__jsrl__seed1__h200" in names
-    assert len(grid({"env": "Hopper-v4", "teacher": ["a/model.pt", "b/model.pt"]})) == 2  # a-model, b-model
+    assert (
+        len(grid({"env": "Hopper-v4", "teacher": ["a/model.pt", "b/model.pt"]})) == 2
+    )  # a-model, b-model
     baseline = next(c for c in cells if c.settings["method"] == "baseline")
     assert baseline.teacher is None and baseline.settings["clusters"] == 6 and baseline.tag == ""
     assert all(c.settings["threads"] == 1 for c in cells)  # one torch thread per Ray core
 
 
-@pytest.mark.parametrize("spec, message", [
-    ({"method": "s3rl"}, "env"),
-    ({"env": "Hopper-v4", "method": "s4rl"}, "unknown method"),
-    ({"env": "Hopper-v4", "algo": "dqn"}, "unknown algo"),
-    ({"env": "Hopper-v4", "learning_rat": 1e-3}, r"no setting learning_rat \(did you mean learning_rate\?\); its settings"),
-    ({"envs": ["Hopper-v4"]}, "needs env .*'envs' is not a setting"),
-    ({"env": "Hopper-v4", "clusters": "4"}, "clusters must be an integer, got '4'"),
-    ({"env": "Hopper-v4", "clusters": [2, 0]}, "clusters must be a positive integer, got 0"),
-    ({"env": "Hopper-v4", "eval_every": 2.5}, "eval_every must be an integer"),
-    ({"env": "Hopper-v4", "learning_rate": "fast"}, "learning_rate must be a number"),
-    ({"env": "Hopper-v4", "progress": "yes"}, "progress must be true or false"),
-    ({"env": "Hopper-v4", "seed": []}, "empty"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        ({"method": "s3rl"}, "env"),
+        ({"env": "Hopper-v4", "method": "s4rl"}, "unknown method"),
+        ({"env": "Hopper-v4", "algo": "dqn"}, "unknown algo"),
+        (
+            {"env": "Hopper-v4", "learning_rat": 1e-3},
+            r"no setting learning_rat \(did you mean learning_rate\?\); its settings",
+        ),
+        ({"envs": ["Hopper-v4"]}, "needs env .*'envs' is not a setting"),
+        ({"env": "Hopper-v4", "clusters": "4"}, "clusters must be an integer, got '4'"),
+        ({"env": "Hopper-v4", "clusters": [2, 0]}, "clusters must be a positive integer, got 0"),
+        ({"env": "Hopper-v4", "eval_every": 2.5}, "eval_every must be an integer"),
+        ({"env": "Hopper-v4", "learning_rate": "fast"}, "learning_rate must be a number"),
+        ({"env": "Hopper-v4", "progress": "yes"}, "progress must be true or false"),
+        ({"env": "Hopper-v4", "seed": []}, "empty"),
+    ],
+)
 def test_bad_sweeps_fail_before_anything_runs(spec, message):
     with pytest.raises(ValueError, match=message):
         grid(spec)
@@ -61,27 +95,55 @@ def test_sweep_files_are_toml(tmp_path):
 
 def test_grid_tables_make_a_one_at_a_time_sweep_each_run_once(tmp_path):
     path = tmp_path / "s.toml"
-    path.write_text('env = "Hopper-v4"\nmethod = "s3rl"\nseed = [1, 2]\n'
-                    '[[grid]]\nclusters = [2, 6]\n[[grid]]\ntruncate = [50, 100]\n')
+    path.write_text(
+        'env = "Hopper-v4"\nmethod = "s3rl"\nseed = [1, 2]\n'
+        "[[grid]]\nclusters = [2, 6]\n[[grid]]\ntruncate = [50, 100]\n"
+    )
     names = [c.name for c in grid(load_sweep(path))]
     # K=6 of the first grid and T=100 of the second are the same (default) run, done once.
-    assert names == [f"Hopper-v4__td3__s3rl__seed{s}{tag}" for s in (1, 2) for tag in ("__K2", "", "__T50")]
+    assert names == [
+        f"Hopper-v4__td3__s3rl__seed{s}{tag}" for s in (1, 2) for tag in ("__K2", "", "__T50")
+    ]
     for bad in ({"grid": {"clusters": [2]}}, {"grid": []}, {"grid": [{"out": "elsewhere"}]}):
         with pytest.raises(ValueError, match="grid"):
             grid({"env": "Hopper-v4", **bad})
 
 
 def test_runs_that_cannot_start_are_refused_before_ray_starts(tmp_path, capsys):
-    cells = grid({"env": ["Pendulum-v1", "Hoper-v4"], "method": "s3rl", "teacher": ["builtin", str(tmp_path / "no.pt")]})
+    cells = grid(
+        {
+            "env": ["Pendulum-v1", "Hoper-v4"],
+            "method": "s3rl",
+            "teacher": ["builtin", str(tmp_path / "no.pt")],
+        }
+    )
     cells += grid({"env": "Hopper-v4", "method": "srl", "snapshots": str(tmp_path / "no.npz")})
     result = run_sweep(cells, tmp_path / "out", progress=False)
     errors = list(result.failed.values())
     assert len(errors) == 5 and not result.done and all(e.startswith("not started") for e in errors)
     assert "no built-in teacher for Pendulum-v1" in errors[0] and "no teacher file" in errors[1]
     assert "Did you mean: `Hopper`" in errors[2] and "no snapshot file" in errors[4]
-    assert main(["sweep", "--env", "Pendulum-v1", "--method", "s3rl", "--out", str(tmp_path), "--dry-run"]) == 1
+    assert (
+        main(
+            [
+                "sweep",
+                "--env",
+                "Pendulum-v1",
+                "--method",
+                "s3rl",
+                "--out",
+                str(tmp_path),
+                "--dry-run",
+            ]
+        )
+        == 1
+    )
     listing = capsys.readouterr().out
-    assert "cannot start: teacher: no built-in teacher" in listing and "1 runs in" in listing and "1 of them refused" in listing
+    assert (
+        "cannot start: teacher: no built-in teacher" in listing
+        and "1 runs in" in listing
+        and "1 of them refused" in listing
+    )
 
 
 def rows(path):
@@ -89,19 +151,32 @@ def rows(path):
         return list(csv.DictReader(f))
 
 
-def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(tmp_path, monkeypatch, capsys):
+def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(
+    tmp_path, monkeypatch, capsys
+):
     pytest.importorskip("ray")
     from snapshotrl.algos import evaluation
 
     out = tmp_path / "runs"
-    broken = tmp_path / "broken.npz"  # there (so the sweep starts it), but no snapshot file: the run fails
+    broken = (
+        tmp_path / "broken.npz"
+    )  # there (so the sweep starts it), but no snapshot file: the run fails
     broken.write_bytes(b"not a snapshot dataset")
-    spec = {"env": "Hopper-v4", "method": ["baseline", "s3rl"], "snapshots": [None, str(broken)], **TINY}
+    spec = {
+        "env": "Hopper-v4",
+        "method": ["baseline", "s3rl"],
+        "snapshots": [None, str(broken)],
+        **TINY,
+    }
     cells = grid(spec)
-    small = "batch_size32__learning_starts200"  # the hyper-parameters off their defaults name the runs
-    assert [c.name for c in cells] == [f"Hopper-v4__td3__baseline__seed1__{small}",
-                                       f"Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20",
-                                       f"Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20__snapshots-broken"]  # fmt: skip
+    small = (
+        "batch_size32__learning_starts200"  # the hyper-parameters off their defaults name the runs
+    )
+    assert [c.name for c in cells] == [
+        f"Hopper-v4__td3__baseline__seed1__{small}",
+        f"Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20",
+        f"Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20__snapshots-broken",
+    ]
     baseline = cells[0]
 
     # A run killed after its checkpoint at step 300 (here, in this process) ...
@@ -123,7 +198,10 @@ def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(tmp_path
     # ... is resumed by the sweep, the new run is started, and the failing one is reported.
     result = run_sweep(cells, out, cpus=2, progress=False)
     assert sorted(result.done) == sorted(c.name for c in cells[:2])
-    assert list(result.failed) == [cells[2].name] and "not a readable snapshot dataset" in result.failed[cells[2].name]
+    assert (
+        list(result.failed) == [cells[2].name]
+        and "not a readable snapshot dataset" in result.failed[cells[2].name]
+    )
     after = rows(out / baseline.name / "evaluations.csv")
     assert [r["step"] for r in after] == ["0", "300", "600"]
     assert after[:2] == before  # the rows before the checkpoint are the killed run's, untouched
@@ -133,16 +211,37 @@ def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(tmp_path
 
     # Running it again: the finished runs are skipped; the command exits 1 for the failing one.
     capsys.readouterr()
-    argv = ["sweep", "--env", "Hopper-v4", "--method", "baseline", "s3rl", "--set", f'snapshots=[null, "{broken}"]',
-            "--out", str(out), "--cpus", "1"] + sum(
-        (["--set", f"{k}={v}"] for k, v in TINY.items() if k != "truncate"), []) + ["--truncate", "20"]  # fmt: skip
+    argv = (
+        [
+            "sweep",
+            "--env",
+            "Hopper-v4",
+            "--method",
+            "baseline",
+            "s3rl",
+            "--set",
+            f'snapshots=[null, "{broken}"]',
+            "--out",
+            str(out),
+            "--cpus",
+            "1",
+        ]
+        + sum((["--set", f"{k}={v}"] for k, v in TINY.items() if k != "truncate"), [])
+        + ["--truncate", "20"]
+    )
     assert main(argv + ["--dry-run"]) == 0
     listing = capsys.readouterr().out
     assert f"done     Hopper-v4__td3__baseline__seed1__{small}\n" in listing
-    assert f"new      Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20__snapshots-broken" in listing
+    assert (
+        f"new      Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20__snapshots-broken" in listing
+    )
     assert main(argv) == 1
     printed = capsys.readouterr().out
-    assert "2 finished already" in printed and f"FAILED Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20__snapshots-broken" in printed
+    assert (
+        "2 finished already" in printed
+        and f"FAILED Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20__snapshots-broken"
+        in printed
+    )
 
     # Another protocol for runs on disk is refused, not mixed in; more steps extend a finished run.
     other = grid({**spec, "eval_every": 200})
@@ -152,24 +251,36 @@ def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(tmp_path
     assert json.loads((out / "sweep_log.jsonl").read_text().splitlines()[-1])["status"] == "refused"
     longer = grid({**spec, "total_timesteps": 900})
     assert status(longer[0], out) == "started" and status(cells[0], out) == "done"
-    shorter = grid({**spec, "total_timesteps": 300})  # its record is past 300 steps already: refused
-    assert status(shorter[0], out) == "conflict" and conflicts(shorter[0], out) == ["total_timesteps"]
+    shorter = grid(
+        {**spec, "total_timesteps": 300}
+    )  # its record is past 300 steps already: refused
+    assert status(shorter[0], out) == "conflict" and conflicts(shorter[0], out) == [
+        "total_timesteps"
+    ]
     outcome = run_cell(shorter[0], str(out))
     assert outcome["status"] == "failed" and "cannot shorten" in outcome["error"]
-    assert status(cells[0], out) == "done" and rows(out / baseline.name / "evaluations.csv") == after
+    assert (
+        status(cells[0], out) == "done" and rows(out / baseline.name / "evaluations.csv") == after
+    )
 
 
 def test_a_cell_is_exactly_a_train_run(tmp_path):
-    cell = Cell("td3", {"env_id": "Hopper-v4", "method": "baseline", "seed": 3, **TINY, "progress": False})
+    cell = Cell(
+        "td3", {"env_id": "Hopper-v4", "method": "baseline", "seed": 3, **TINY, "progress": False}
+    )
     assert run_cell(cell, str(tmp_path))["status"] == "done"
     config = json.loads((tmp_path / "Hopper-v4__td3__baseline__seed3" / "config.json").read_text())
-    assert config["seed"] == 3 and config["total_timesteps"] == 600 and config["method"] == "baseline"
+    assert (
+        config["seed"] == 3 and config["total_timesteps"] == 600 and config["method"] == "baseline"
+    )
 
 
 def test_a_finished_run_without_its_model_files_is_still_done(tmp_path):
     """What a clone of a results folder holds (CSVs and configs; *.pt files are not committed):
     the sweep skips it rather than starting it again over its record."""
-    cell = Cell("td3", {"env_id": "Hopper-v4", "method": "baseline", "seed": 3, **TINY, "progress": False})
+    cell = Cell(
+        "td3", {"env_id": "Hopper-v4", "method": "baseline", "seed": 3, **TINY, "progress": False}
+    )
     run_cell(cell, str(tmp_path))
     run_dir = tmp_path / cell.name
     for name in ("model.pt", "best_model.pt", "checkpoint.pt", "done.json"):
@@ -177,7 +288,8 @@ def test_a_finished_run_without_its_model_files_is_still_done(tmp_path):
     assert status(cell, tmp_path) == "done"
     rows_ = rows(run_dir / "evaluations.csv")
     (run_dir / "evaluations.csv").write_text(  # killed before its last evaluation: not done
-        ",".join(rows_[0]) + "\n" + "".join(",".join(r.values()) + "\n" for r in rows_[:-1]))
+        ",".join(rows_[0]) + "\n" + "".join(",".join(r.values()) + "\n" for r in rows_[:-1])
+    )
     assert status(cell, tmp_path) == "started"
 
 
@@ -196,14 +308,22 @@ def test_a_run_from_another_teacher_or_dataset_is_a_conflict_not_done(tmp_path, 
     the same name give the same name, and sources.json tells them apart."""
     monkeypatch.chdir(tmp_path)
     (cell,) = grid({"env": "Hopper-v4", "method": "s3rl", "teacher": "a/weak/model.pt"})
-    _fake_run_on_disk(cell, tmp_path / "runs", {"requested_teacher": "b/weak/model.pt", "snapshots": None})
-    assert cell.name.endswith("__teacher-weak-model") and status(cell, tmp_path / "runs") == "conflict"
+    _fake_run_on_disk(
+        cell, tmp_path / "runs", {"requested_teacher": "b/weak/model.pt", "snapshots": None}
+    )
+    assert (
+        cell.name.endswith("__teacher-weak-model") and status(cell, tmp_path / "runs") == "conflict"
+    )
     assert conflicts(cell, tmp_path / "runs") == ["teacher"]
-    (same,) = grid({"env": "Hopper-v4", "method": "s3rl", "teacher": str(tmp_path / "b/weak/model.pt")})
+    (same,) = grid(
+        {"env": "Hopper-v4", "method": "s3rl", "teacher": str(tmp_path / "b/weak/model.pt")}
+    )
     assert conflicts(same, tmp_path / "runs") == []  # the same file, spelled another way
 
     (srl,) = grid({"env": "Hopper-v4", "method": "srl", "snapshots": "mine/snapshots.npz"})
-    _fake_run_on_disk(srl, tmp_path / "runs", {"requested_teacher": None, "snapshots": "theirs/snapshots.npz"})
+    _fake_run_on_disk(
+        srl, tmp_path / "runs", {"requested_teacher": None, "snapshots": "theirs/snapshots.npz"}
+    )
     assert conflicts(srl, tmp_path / "runs") == ["snapshots"]
 
 
@@ -214,21 +334,32 @@ def test_a_dataset_needs_no_built_in_teacher(tmp_path):
     dataset.write_bytes(b"checked by the run, not here")
     (cell,) = grid({"env": "Pendulum-v1", "method": "s3rl", "snapshots": str(dataset)})
     assert cell.teacher is None and preflight(cell) is None
-    (asked,) = grid({"env": "Pendulum-v1", "method": "s3rl", "snapshots": str(dataset), "teacher": "builtin"})
+    (asked,) = grid(
+        {"env": "Pendulum-v1", "method": "s3rl", "snapshots": str(dataset), "teacher": "builtin"}
+    )
     assert "no built-in teacher for Pendulum-v1" in preflight(asked)
     (jsrl,) = grid({"env": "Pendulum-v1", "method": "jsrl", "snapshots": str(dataset)})
-    assert jsrl.teacher == "builtin" and "no built-in teacher" in preflight(jsrl)  # jsrl's teacher plays
+    assert jsrl.teacher == "builtin" and "no built-in teacher" in preflight(
+        jsrl
+    )  # jsrl's teacher plays
 
 
 def test_values_are_checked_before_anything_runs():
-    (cell,) = grid({"env": "Hopper-v4", "phase_steps": 5e4, "total_timesteps": 3e5})  # TOML floats, whole numbers
+    (cell,) = grid(
+        {"env": "Hopper-v4", "phase_steps": 5e4, "total_timesteps": 3e5}
+    )  # TOML floats, whole numbers
     assert cell.tag == "phase50000" and cell.settings["total_timesteps"] == 300_000
     assert isinstance(cell.settings["total_timesteps"], int)
     (too_long,) = grid({"env": "Hopper-v4", "method": "jsrl", "jsrl_horizon": 1000})
     assert "leaves the student no steps of Hopper-v4's 1000-step episodes" in preflight(too_long)
     assert preflight(grid({"env": "Hopper-v4", "method": "jsrl", "jsrl_horizon": 999})[0]) is None
-    cells = grid({"env": "Hopper-v4", "method": "jsrl", "jsrl_horizon": [0, 500, 200]})  # 500: Hopper's default
-    assert [c.name for c in cells] == ["Hopper-v4__td3__jsrl__seed1", "Hopper-v4__td3__jsrl__seed1__h200"]
+    cells = grid(
+        {"env": "Hopper-v4", "method": "jsrl", "jsrl_horizon": [0, 500, 200]}
+    )  # 500: Hopper's default
+    assert [c.name for c in cells] == [
+        "Hopper-v4__td3__jsrl__seed1",
+        "Hopper-v4__td3__jsrl__seed1__h200",
+    ]
     # and so is a run on disk made with `train --jsrl-horizon 500`, for the report
     assert variant_tag("td3", {"env_id": "Hopper-v4", "method": "jsrl", "jsrl_horizon": 500}) == ""
 
@@ -239,14 +370,28 @@ def test_a_run_started_from_a_dataset_resumes_whatever_teacher_is_named(tmp_path
     dataset = tmp_path / "snapshots.npz"
     import snapshotrl
 
-    snapshotrl.collect("Hopper-v4", lambda o: np.zeros(3), episodes=1, every=5, value_fn=lambda o: 0.0).save(dataset)
-    (cell,) = grid({"env": "Hopper-v4", "method": "srl", "snapshots": str(dataset), **TINY, "total_timesteps": 300})
+    snapshotrl.collect(
+        "Hopper-v4", lambda o: np.zeros(3), episodes=1, every=5, value_fn=lambda o: 0.0
+    ).save(dataset)
+    (cell,) = grid(
+        {
+            "env": "Hopper-v4",
+            "method": "srl",
+            "snapshots": str(dataset),
+            **TINY,
+            "total_timesteps": 300,
+        }
+    )
     assert run_cell(cell, str(tmp_path / "runs"))["status"] == "done"
     sources_path = tmp_path / "runs" / cell.name / "sources.json"
     sources = json.loads(sources_path.read_text())
     assert sources["snapshots_file"] == str(dataset.resolve())
-    sources_path.write_text(json.dumps({**sources, "requested_teacher": "builtin"}))  # as an older sweep wrote
+    sources_path.write_text(
+        json.dumps({**sources, "requested_teacher": "builtin"})
+    )  # as an older sweep wrote
     (longer,) = grid({"env": "Hopper-v4", "method": "srl", "snapshots": str(dataset), **TINY})
     assert status(longer, tmp_path / "runs") == "started"
     assert run_cell(longer, str(tmp_path / "runs"))["status"] == "done"
-    assert json.loads(sources_path.read_text())["requested_teacher"] == "builtin"  # a resume keeps the record
+    assert (
+        json.loads(sources_path.read_text())["requested_teacher"] == "builtin"
+    )  # a resume keeps the record

@@ -77,8 +77,15 @@ def test_hf_source_uses_the_real_download_code_offline(tmp_path, monkeypatch, cl
 def test_own_model_from_a_training_run(tmp_path):
     from snapshotrl.algos.td3 import TD3Config, train
 
-    config = TD3Config(total_timesteps=600, learning_starts=300, eval_every=300, checkpoint_every=300,
-                       batch_size=32, out=str(tmp_path / "run"), progress=False)  # fmt: skip
+    config = TD3Config(
+        total_timesteps=600,
+        learning_starts=300,
+        eval_every=300,
+        checkpoint_every=300,
+        batch_size=32,
+        out=str(tmp_path / "run"),
+        progress=False,
+    )
     model = train(config)
     teacher = load_teacher(model, env_id="Hopper-v4")
     assert teacher.algorithm == "td3" and np.isfinite(teacher.value(np.zeros(11)))
@@ -88,8 +95,15 @@ def test_own_model_from_a_training_run(tmp_path):
 
 def test_sb3_zip(tmp_path):
     sb3 = pytest.importorskip("stable_baselines3")
-    model = sb3.TD3("MlpPolicy", gym.make("Pendulum-v1"), learning_starts=50, batch_size=16,
-                    policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")  # fmt: skip
+    model = sb3.TD3(
+        "MlpPolicy",
+        gym.make("Pendulum-v1"),
+        learning_starts=50,
+        batch_size=16,
+        policy_kwargs={"net_arch": [16]},
+        seed=0,
+        device="cpu",
+    )
     model.learn(100)
     model.save(tmp_path / "td3.zip")
     teacher = load_teacher(tmp_path / "td3.zip", env_id="Pendulum-v1")
@@ -126,8 +140,15 @@ def test_export_a_running_checkpoint(tmp_path):
     from snapshotrl.algos.td3 import TD3Config, train
     from snapshotrl.teachers import export_checkpoint
 
-    config = TD3Config(total_timesteps=400, learning_starts=200, eval_every=200, checkpoint_every=200,
-                       batch_size=32, out=str(tmp_path / "run"), progress=False)  # fmt: skip
+    config = TD3Config(
+        total_timesteps=400,
+        learning_starts=200,
+        eval_every=200,
+        checkpoint_every=200,
+        batch_size=32,
+        out=str(tmp_path / "run"),
+        progress=False,
+    )
     model = train(config)
     exported = export_checkpoint(tmp_path / "run", tmp_path / "exported.pt")
     a, b = load_teacher(model, env_id="Hopper-v4"), load_teacher(exported, env_id="Hopper-v4")
@@ -137,7 +158,20 @@ def test_export_a_running_checkpoint(tmp_path):
 
     from snapshotrl.cli import main
 
-    assert main(["teacher", "export", str(tmp_path / "run"), "--out", str(tmp_path / "t.pt"), "--episodes", "2"]) == 0
+    assert (
+        main(
+            [
+                "teacher",
+                "export",
+                str(tmp_path / "run"),
+                "--out",
+                str(tmp_path / "t.pt"),
+                "--episodes",
+                "2",
+            ]
+        )
+        == 0
+    )
     import json
 
     card = json.loads((tmp_path / "t.json").read_text())
@@ -159,18 +193,40 @@ def test_export_the_best_evaluation(tmp_path):
     from snapshotrl.algos.sac import SACConfig, train
     from snapshotrl.cli import main
 
-    config = SACConfig(total_timesteps=600, learning_starts=200, eval_every=200, checkpoint_every=200,
-                       batch_size=32, out=str(tmp_path / "run"), progress=False)  # fmt: skip
+    config = SACConfig(
+        total_timesteps=600,
+        learning_starts=200,
+        eval_every=200,
+        checkpoint_every=200,
+        batch_size=32,
+        out=str(tmp_path / "run"),
+        progress=False,
+    )
     train(config)
     with open(tmp_path / "run" / "evaluations.csv") as f:
         rows = list(csv.DictReader(f))
     best = max(rows, key=lambda r: float(r["return_mean"]))
-    assert main(["teacher", "export", str(tmp_path / "run"), "--best", "--out", str(tmp_path / "t.pt"),
-                 "--episodes", "2"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "teacher",
+                "export",
+                str(tmp_path / "run"),
+                "--best",
+                "--out",
+                str(tmp_path / "t.pt"),
+                "--episodes",
+                "2",
+            ]
+        )
+        == 0
+    )
     card = json.loads((tmp_path / "t.json").read_text())
     assert card["steps"] == int(best["step"]) and card["algorithm"] == "sac"
-    assert card["selected"] == (f"the best of the run's evaluations (3 episodes every 200 steps): "
-                                f"{float(best['return_mean']):.1f} at step {best['step']} of the run")
+    assert card["selected"] == (
+        f"the best of the run's evaluations (3 episodes every 200 steps): "
+        f"{float(best['return_mean']):.1f} at step {best['step']} of the run"
+    )
     assert "trained_from" not in card
     # Only TD3 runs can be exported from their checkpoint.
     assert main(["teacher", "export", str(tmp_path / "run"), "--out", str(tmp_path / "u.pt")]) == 2

@@ -5,11 +5,10 @@ from __future__ import annotations
 import csv
 import json
 
-import torch
-
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 pytest.importorskip("torch")
 import snapshotrl  # noqa: E402
@@ -18,14 +17,24 @@ from snapshotrl.cli import main  # noqa: E402
 from snapshotrl.demo import LinearPolicy  # noqa: E402
 from snapshotrl.experiment import run  # noqa: E402
 
-TINY = {"total_timesteps": 900, "learning_starts": 300, "eval_every": 300, "checkpoint_every": 300,
-        "batch_size": 32, "phase_steps": 450, "progress": False, "threads": 1}  # fmt: skip
+TINY = {
+    "total_timesteps": 900,
+    "learning_starts": 300,
+    "eval_every": 300,
+    "checkpoint_every": 300,
+    "batch_size": 32,
+    "phase_steps": 450,
+    "progress": False,
+    "threads": 1,
+}
 
 
 @pytest.fixture(scope="module")
 def teacher_data(tmp_path_factory):
     env = gym.make("Hopper-v4")
-    ds = snapshotrl.collect(env, LinearPolicy(env), episodes=3, every=5, value_fn=lambda o: float(o[0]))
+    ds = snapshotrl.collect(
+        env, LinearPolicy(env), episodes=3, every=5, value_fn=lambda o: float(o[0])
+    )
     path = tmp_path_factory.mktemp("ds") / "hopper.npz"
     ds.save(path)
     return path
@@ -39,8 +48,12 @@ def rows(path):
 @pytest.mark.parametrize("method", snapshotrl.METHODS)
 def test_every_method_runs_and_writes_its_files(tmp_path, teacher_data, method):
     sources = {"teacher": "builtin"} if method == "jsrl" else {"snapshots": str(teacher_data)}
-    run_dir = run("td3", {"env_id": "Hopper-v4", "method": method, "truncate": 20, **TINY},
-                  out=str(tmp_path), **sources)  # fmt: skip
+    run_dir = run(
+        "td3",
+        {"env_id": "Hopper-v4", "method": method, "truncate": 20, **TINY},
+        out=str(tmp_path),
+        **sources,
+    )
     assert run_dir.name == f"Hopper-v4__td3__{method}__seed1"
     for name in ("config.json", "versions.json", "evaluations.csv", "checkpoint.pt", "model.pt"):
         assert (run_dir / name).exists(), name
@@ -61,13 +74,20 @@ CONFIGS = {td3: td3.TD3Config, sac: sac.SACConfig, ppo: ppo.PPOConfig}
 def tiny(algo, **settings):
     base = {**TINY, **settings}
     if algo is ppo:
-        base = {k: v for k, v in base.items() if k not in ("learning_starts", "batch_size")} | PPO_TINY
+        base = {
+            k: v for k, v in base.items() if k not in ("learning_starts", "batch_size")
+        } | PPO_TINY
     return CONFIGS[algo](**base)
 
 
-@pytest.mark.parametrize("algo, method", [(td3, "s3rl"), (sac, "s3rl"), (ppo, "s3rl"), (td3, "jsrl")],
-                         ids=["td3", "sac", "ppo", "td3-jsrl"])  # fmt: skip
-def test_a_resumed_run_is_the_run_that_was_never_stopped(tmp_path, teacher_data, monkeypatch, algo, method):
+@pytest.mark.parametrize(
+    "algo, method",
+    [(td3, "s3rl"), (sac, "s3rl"), (ppo, "s3rl"), (td3, "jsrl")],
+    ids=["td3", "sac", "ppo", "td3-jsrl"],
+)
+def test_a_resumed_run_is_the_run_that_was_never_stopped(
+    tmp_path, teacher_data, monkeypatch, algo, method
+):
     from snapshotrl.teachers import load_teacher
 
     ds = snapshotrl.SnapshotDataset.load(teacher_data)
@@ -91,7 +111,9 @@ def test_a_resumed_run_is_the_run_that_was_never_stopped(tmp_path, teacher_data,
     with pytest.raises(KeyboardInterrupt):
         train(config, ds)
     monkeypatch.setattr(evaluation, "evaluate", real_evaluate)
-    (tmp_path / "resumed" / "evaluations.csv").open("a").write("700,1,1,1,1,1,1\n")  # a row after the checkpoint
+    (tmp_path / "resumed" / "evaluations.csv").open("a").write(
+        "700,1,1,1,1,1,1\n"
+    )  # a row after the checkpoint
     with pytest.raises(FileExistsError, match="--resume"):
         train(config, ds)
     train(config, ds, resume=True)
@@ -103,12 +125,17 @@ def test_a_resumed_run_is_the_run_that_was_never_stopped(tmp_path, teacher_data,
 
     # best_model.pt: the model of the best evaluation, the same whether or not the run stopped
     best_step = max(a, key=lambda r: float(r["return_mean"]))["step"]
-    whole_best, resumed_best = (torch.load(p / "best_model.pt", weights_only=True) for p in (whole.parent, tmp_path / "resumed"))
+    whole_best, resumed_best = (
+        torch.load(p / "best_model.pt", weights_only=True)
+        for p in (whole.parent, tmp_path / "resumed")
+    )
     assert whole_best["steps"] == resumed_best["steps"] == int(best_step)
     for name, value in whole_best.items():
         if isinstance(value, dict):
             for key, tensor in value.items():
-                assert torch.equal(torch.as_tensor(tensor), torch.as_tensor(resumed_best[name][key])), (name, key)
+                assert torch.equal(
+                    torch.as_tensor(tensor), torch.as_tensor(resumed_best[name][key])
+                ), (name, key)
 
 
 def test_fine_tuning_starts_from_the_model_and_says_so(tmp_path):
@@ -116,26 +143,35 @@ def test_fine_tuning_starts_from_the_model_and_says_so(tmp_path):
 
     start = builtin_teachers()["Hopper-v4"]
     teacher = load_teacher(start)
-    config = td3.TD3Config(**{**TINY, "total_timesteps": 300}, init_from=str(start), out=str(tmp_path))
+    config = td3.TD3Config(
+        **{**TINY, "total_timesteps": 300}, init_from=str(start), out=str(tmp_path)
+    )
     model = torch.load(td3.train(config), weights_only=True)  # 300 steps: all warm-up, no update
     assert model["steps"] == teacher.card["steps"] + 300
     earlier = torch.load(start, weights_only=True).get("trained_from")  # the history goes on
-    assert model["trained_from"] == f"{start} ({teacher.card['steps']} steps" + (f"; {earlier})" if earlier else ")")
+    assert model["trained_from"] == f"{start} ({teacher.card['steps']} steps" + (
+        f"; {earlier})" if earlier else ")"
+    )
     reloaded = load_teacher(tmp_path / "model.pt")
     for obs in np.random.default_rng(0).normal(size=(5, 11)):
-        assert np.array_equal(reloaded.policy(obs), teacher.policy(obs)) and reloaded.value(obs) == teacher.value(obs)
+        assert np.array_equal(reloaded.policy(obs), teacher.policy(obs)) and reloaded.value(
+            obs
+        ) == teacher.value(obs)
     # The warm-up acted with the loaded actor and exploration noise (0.1), not uniformly at random.
     buffer = torch.load(tmp_path / "checkpoint.pt", weights_only=True)["buffer"]
     policy_actions = np.stack([teacher.policy(obs) for obs in buffer["obs"].numpy()])
     assert np.abs(buffer["actions"].numpy() - policy_actions).max() < 0.6
 
 
-@pytest.mark.parametrize("env_id, source, message", [
-    ("Walker2d-v4", "Hopper-v4", "trained on Hopper-v4, not Walker2d-v4"),
-    ("Hopper-v4", "sac", "holds a sac model, not a td3 one"),
-    ("Hopper-v4", "missing", "no model at"),
-    ("Hopper-v4", "text", "not a readable model"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "env_id, source, message",
+    [
+        ("Walker2d-v4", "Hopper-v4", "trained on Hopper-v4, not Walker2d-v4"),
+        ("Hopper-v4", "sac", "holds a sac model, not a td3 one"),
+        ("Hopper-v4", "missing", "no model at"),
+        ("Hopper-v4", "text", "not a readable model"),
+    ],
+)
 def test_fine_tuning_refuses_models_that_do_not_fit(tmp_path, env_id, source, message):
     from snapshotrl.teachers import builtin_teachers
 
@@ -147,8 +183,14 @@ def test_fine_tuning_refuses_models_that_do_not_fit(tmp_path, env_id, source, me
     else:
         path = builtin_teachers().get(source, tmp_path / "missing.pt")
     with pytest.raises((ValueError, FileNotFoundError), match=message):
-        td3.train(td3.TD3Config(**{**TINY, "total_timesteps": 300}, env_id=env_id, init_from=str(path),
-                                out=str(tmp_path / "run")))  # fmt: skip
+        td3.train(
+            td3.TD3Config(
+                **{**TINY, "total_timesteps": 300},
+                env_id=env_id,
+                init_from=str(path),
+                out=str(tmp_path / "run"),
+            )
+        )
 
 
 def test_resume_refuses_changed_settings(tmp_path):
@@ -163,28 +205,49 @@ def test_a_run_keeps_its_snapshots_and_refuses_others_on_resume(tmp_path, teache
     run_dir = run("td3", settings, snapshots=str(teacher_data), out=str(tmp_path))
     assert (run_dir / "snapshots.npz").read_bytes() == teacher_data.read_bytes()
     other = tmp_path / "other.npz"
-    snapshotrl.collect("Hopper-v4", lambda o: np.zeros(3), episodes=1, every=5, value_fn=lambda o: 0.0).save(other)
+    snapshotrl.collect(
+        "Hopper-v4", lambda o: np.zeros(3), episodes=1, every=5, value_fn=lambda o: 0.0
+    ).save(other)
     with pytest.raises(ValueError, match="started with other snapshots"):
-        run("td3", {**settings, "total_timesteps": 600}, snapshots=str(other), out=str(tmp_path), resume=True)
-    run("td3", {**settings, "total_timesteps": 600}, out=str(tmp_path), resume=True)  # keeps its own
+        run(
+            "td3",
+            {**settings, "total_timesteps": 600},
+            snapshots=str(other),
+            out=str(tmp_path),
+            resume=True,
+        )
+    run(
+        "td3", {**settings, "total_timesteps": 600}, out=str(tmp_path), resume=True
+    )  # keeps its own
     assert [r["step"] for r in rows(run_dir / "evaluations.csv")] == ["0", "300", "600"]
 
 
 def test_a_longer_resumed_run_keeps_its_replay_buffer_in_order(tmp_path):
-    config = td3.TD3Config(**{**TINY, "total_timesteps": 300, "buffer_size": 200}, out=str(tmp_path))
+    config = td3.TD3Config(
+        **{**TINY, "total_timesteps": 300, "buffer_size": 200}, out=str(tmp_path)
+    )
     td3.train(config)  # the buffer wrapped around: 300 transitions in 200 slots
     state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)["buffer"]
     assert state["size"] == 200 and state["position"] == 100
-    td3.train(td3.TD3Config(**{**TINY, "total_timesteps": 600, "buffer_size": 200}, out=str(tmp_path)), resume=True)
+    td3.train(
+        td3.TD3Config(**{**TINY, "total_timesteps": 600, "buffer_size": 200}, out=str(tmp_path)),
+        resume=True,
+    )
     assert [r["step"] for r in rows(tmp_path / "evaluations.csv")] == ["0", "300", "600"]
 
 
 def test_a_run_is_evaluated_at_its_end_and_can_be_extended_not_shortened(tmp_path):
-    settings = {"env_id": "Hopper-v4", **TINY, "total_timesteps": 400}  # not a multiple of eval_every
+    settings = {
+        "env_id": "Hopper-v4",
+        **TINY,
+        "total_timesteps": 400,
+    }  # not a multiple of eval_every
     td3.train(td3.TD3Config(**settings, out=str(tmp_path)))
     assert [r["step"] for r in rows(tmp_path / "evaluations.csv")] == ["0", "300", "400"]
     with pytest.raises(ValueError, match="cannot shorten"):
-        td3.train(td3.TD3Config(**{**settings, "total_timesteps": 300}, out=str(tmp_path)), resume=True)
+        td3.train(
+            td3.TD3Config(**{**settings, "total_timesteps": 300}, out=str(tmp_path)), resume=True
+        )
     assert json.loads((tmp_path / "config.json").read_text())["total_timesteps"] == 400  # untouched
     td3.train(td3.TD3Config(**{**settings, "total_timesteps": 600}, out=str(tmp_path)), resume=True)
     assert [r["step"] for r in rows(tmp_path / "evaluations.csv")] == ["0", "300", "400", "600"]
@@ -195,18 +258,27 @@ def test_a_resume_under_other_code_keeps_the_versions_the_run_started_with(tmp_p
     td3.train(td3.TD3Config(**settings, out=str(tmp_path)))
     started = json.loads((tmp_path / "versions.json").read_text())
     td3.train(td3.TD3Config(**{**settings, "total_timesteps": 600}, out=str(tmp_path)), resume=True)
-    assert json.loads((tmp_path / "versions.json").read_text()) == started  # same code: nothing to add
+    assert (
+        json.loads((tmp_path / "versions.json").read_text()) == started
+    )  # same code: nothing to add
     newer = {**started, "snapshotrl_commit": "0123abc"}
     monkeypatch.setattr(run_files, "versions", lambda: newer)
     for total in (900, 1200):  # the same newer code twice is recorded once
-        td3.train(td3.TD3Config(**{**settings, "total_timesteps": total}, out=str(tmp_path)), resume=True)
-    assert json.loads((tmp_path / "versions.json").read_text()) == {**started, "resumed_with": [newer]}
+        td3.train(
+            td3.TD3Config(**{**settings, "total_timesteps": total}, out=str(tmp_path)), resume=True
+        )
+    assert json.loads((tmp_path / "versions.json").read_text()) == {
+        **started,
+        "resumed_with": [newer],
+    }
 
 
 def test_ppo_refuses_a_new_length_on_resume(tmp_path):
     ppo.train(tiny(ppo, env_id="Pendulum-v1", total_timesteps=300, out=str(tmp_path)))
     with pytest.raises(ValueError, match="total_timesteps"):
-        ppo.train(tiny(ppo, env_id="Pendulum-v1", total_timesteps=600, out=str(tmp_path)), resume=True)
+        ppo.train(
+            tiny(ppo, env_id="Pendulum-v1", total_timesteps=600, out=str(tmp_path)), resume=True
+        )
 
 
 def test_methods_with_snapshots_need_them(tmp_path):
@@ -219,11 +291,33 @@ def test_methods_with_snapshots_need_them(tmp_path):
     [
         (["train", "--env", "NoSuchEnv-v9", "--method", "baseline"], "NoSuchEnv"),
         (["train", "--env", "Hopper-v4", "--method", "magic"], "unknown method 'magic'"),
-        (["train", "--env", "Walker2d-v4", "--teacher", "{model}"], "trained on Hopper-v4, not Walker2d-v4"),
-        (["train", "--env", "Hopper-v4", "--teacher", "{garbage}"], "not a readable snapshotrl model"),
-        (["collect", "--env", "Hopper-v4", "--teacher", "{garbage}", "--out", "{tmp}/x.npz"], "not a readable"),
-        (["teacher", "train", "--env", "Hopper-v4", "--algo", "ppo", "--set", "learning_starts=5", "--out", "{tmp}/p"],
-         "ppo has no setting learning_starts"),
+        (
+            ["train", "--env", "Walker2d-v4", "--teacher", "{model}"],
+            "trained on Hopper-v4, not Walker2d-v4",
+        ),
+        (
+            ["train", "--env", "Hopper-v4", "--teacher", "{garbage}"],
+            "not a readable snapshotrl model",
+        ),
+        (
+            ["collect", "--env", "Hopper-v4", "--teacher", "{garbage}", "--out", "{tmp}/x.npz"],
+            "not a readable",
+        ),
+        (
+            [
+                "teacher",
+                "train",
+                "--env",
+                "Hopper-v4",
+                "--algo",
+                "ppo",
+                "--set",
+                "learning_starts=5",
+                "--out",
+                "{tmp}/p",
+            ],
+            "ppo has no setting learning_starts",
+        ),
     ],
 )
 def test_cli_errors_are_one_line(tmp_path, capsys, argv, message):
@@ -245,13 +339,45 @@ def test_cli_refuses_non_positive_counts(capsys, flag):
 
 def test_cli_collect_and_teacher_train(tmp_path, capsys):
     teacher_dir = tmp_path / "teacher"
-    assert main(["teacher", "train", "--env", "Hopper-v4", "--total-timesteps", "300", "--set", "learning_starts=200",
-                 "--eval-every", "300", "--no-progress", "--out", str(teacher_dir)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "teacher",
+                "train",
+                "--env",
+                "Hopper-v4",
+                "--total-timesteps",
+                "300",
+                "--set",
+                "learning_starts=200",
+                "--eval-every",
+                "300",
+                "--no-progress",
+                "--out",
+                str(teacher_dir),
+            ]
+        )
+        == 0
+    )
     card = json.loads((teacher_dir / "model.json").read_text())
     assert card["env_id"] == "Hopper-v4" and card["eval_episodes"] == 10 and card["steps"] == 300
     out = tmp_path / "ds.npz"
-    assert main(["collect", "--env", "Hopper-v4", "--teacher", str(teacher_dir / "model.pt"), "--episodes", "2",
-                 "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "collect",
+                "--env",
+                "Hopper-v4",
+                "--teacher",
+                str(teacher_dir / "model.pt"),
+                "--episodes",
+                "2",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     ds = snapshotrl.SnapshotDataset.load(out)
     assert ds.values is not None and np.isfinite(ds.values).all()
     assert ds.metadata["collection"]["teacher"] == str(teacher_dir / "model.pt")
@@ -260,7 +386,9 @@ def test_cli_collect_and_teacher_train(tmp_path, capsys):
 def test_sac_runs_and_its_model_is_a_teacher(tmp_path):
     from snapshotrl.teachers import load_teacher
 
-    model = sac.train(sac.SACConfig(env_id="Pendulum-v1", **{**TINY, "total_timesteps": 600}, out=str(tmp_path)))
+    model = sac.train(
+        sac.SACConfig(env_id="Pendulum-v1", **{**TINY, "total_timesteps": 600}, out=str(tmp_path))
+    )
     assert [int(r["step"]) for r in rows(tmp_path / "evaluations.csv")] == [0, 300, 600]
     teacher = load_teacher(model, env_id="Pendulum-v1")
     obs = np.array([1.0, 0.0, 0.0])
@@ -276,7 +404,11 @@ def test_ppo_runs_and_its_model_is_a_teacher_with_its_normalisation(tmp_path):
     saved = torch.load(model, weights_only=True)
     assert saved["obs_rms"]["count"] > 600  # the statistics went with the model
     obs = np.array([1.0, 0.0, 0.0])
-    assert teacher.algorithm == "ppo" and np.isfinite(teacher.value(obs)) and teacher.policy(obs).shape == (1,)
+    assert (
+        teacher.algorithm == "ppo"
+        and np.isfinite(teacher.value(obs))
+        and teacher.policy(obs).shape == (1,)
+    )
 
 
 def test_ppo_bootstraps_truncated_episodes(tmp_path, monkeypatch):
@@ -289,8 +421,18 @@ def test_ppo_bootstraps_truncated_episodes(tmp_path, monkeypatch):
         return act, lambda obs: added.append(obs.shape) or value(obs), mean
 
     monkeypatch.setattr(ppo.Agent, "numpy_forward", spy)
-    ppo.train(tiny(ppo, env_id="Pendulum-v1", total_timesteps=300, eval_every=300, out=str(tmp_path),
-                   method="baseline+stt", truncate=10, phase_steps=300))  # fmt: skip
+    ppo.train(
+        tiny(
+            ppo,
+            env_id="Pendulum-v1",
+            total_timesteps=300,
+            eval_every=300,
+            out=str(tmp_path),
+            method="baseline+stt",
+            truncate=10,
+            phase_steps=300,
+        )
+    )
     rollouts = 300 // PPO_TINY["num_steps"]
     assert len(added) == 300 // 10 + rollouts  # one per truncation, plus one per rollout's end
 
@@ -300,14 +442,30 @@ def test_a_run_being_trained_cannot_be_trained_by_a_second_process(tmp_path):
     import sys
 
     files = run_files.RunFiles(tmp_path / "run", td3.TD3Config(), "td3", resume=False)
-    second = subprocess.run([sys.executable, "-c", (
-        "from snapshotrl.algos import run_files, td3\n"
-        f"run_files.RunFiles({str(tmp_path / 'run')!r}, td3.TD3Config(), 'td3', resume=True)")],
-        capture_output=True, text=True)  # fmt: skip
+    second = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            (
+                "from snapshotrl.algos import run_files, td3\n"
+                f"run_files.RunFiles({str(tmp_path / 'run')!r}, td3.TD3Config(), 'td3', resume=True)"
+            ),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert second.returncode != 0 and "being trained by another process" in second.stderr
     files.close()  # the run ends: now it can be resumed elsewhere
-    third = subprocess.run([sys.executable, "-c", (
-        "from snapshotrl.algos import run_files, td3\n"
-        f"run_files.RunFiles({str(tmp_path / 'run')!r}, td3.TD3Config(), 'td3', resume=True)")],
-        capture_output=True, text=True)  # fmt: skip
+    third = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            (
+                "from snapshotrl.algos import run_files, td3\n"
+                f"run_files.RunFiles({str(tmp_path / 'run')!r}, td3.TD3Config(), 'td3', resume=True)"
+            ),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert third.returncode == 0, third.stderr

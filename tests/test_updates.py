@@ -17,17 +17,21 @@ import torch
 import torch.nn.functional as F
 
 from snapshotrl.algos import sac, td3
-from snapshotrl.algos.torch_utils import adam, polyak_update
 from snapshotrl.algos.ensemble import CriticEnsemble
+from snapshotrl.algos.torch_utils import adam, polyak_update
 
 OBS, ACT, BATCH, UPDATES = 11, 3, 64, 12
 
 
 def fixed_batch(seed: int = 0) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
-    return {"obs": torch.randn(BATCH, OBS, generator=g), "actions": torch.rand(BATCH, ACT, generator=g) * 2 - 1,
-            "rewards": torch.randn(BATCH, generator=g), "next_obs": torch.randn(BATCH, OBS, generator=g),
-            "terminated": (torch.rand(BATCH, generator=g) < 0.2).float()}  # fmt: skip
+    return {
+        "obs": torch.randn(BATCH, OBS, generator=g),
+        "actions": torch.rand(BATCH, ACT, generator=g) * 2 - 1,
+        "rewards": torch.randn(BATCH, generator=g),
+        "next_obs": torch.randn(BATCH, OBS, generator=g),
+        "terminated": (torch.rand(BATCH, generator=g) < 0.2).float(),
+    }
 
 
 def assert_close(reference: dict[str, torch.Tensor], fast: dict[str, torch.Tensor]) -> None:
@@ -46,7 +50,9 @@ def test_the_ensemble_is_the_two_networks():
     torch.testing.assert_close(q[1], q2(batch["obs"], batch["actions"]).view(-1))
     torch.testing.assert_close(ensemble(batch["obs"], batch["actions"], members=1)[0], q[0])
     for i, net in enumerate((q1, q2)):
-        assert all(torch.equal(v, ensemble.member_state_dict(i)[k]) for k, v in net.state_dict().items())
+        assert all(
+            torch.equal(v, ensemble.member_state_dict(i)[k]) for k, v in net.state_dict().items()
+        )
     # Frozen: the gradient reaches the inputs (the actor's loss needs it), not the weights.
     action = batch["actions"].clone().requires_grad_()
     ensemble(batch["obs"], action, members=1, frozen=True).sum().backward()
@@ -60,8 +66,14 @@ def test_td3_updates_match_cleanrl():
     torch.manual_seed(1)
     low, high = -np.ones(ACT, np.float32), np.ones(ACT, np.float32)
     actor, qf1, qf2 = td3.Actor(OBS, ACT, low, high), td3.QNetwork(OBS, ACT), td3.QNetwork(OBS, ACT)
-    actor_target, qf1_target, qf2_target = copy.deepcopy(actor), copy.deepcopy(qf1), copy.deepcopy(qf2)
-    q_optimizer = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=config.learning_rate)
+    actor_target, qf1_target, qf2_target = (
+        copy.deepcopy(actor),
+        copy.deepcopy(qf1),
+        copy.deepcopy(qf2),
+    )
+    q_optimizer = torch.optim.Adam(
+        list(qf1.parameters()) + list(qf2.parameters()), lr=config.learning_rate
+    )
     actor_optimizer = torch.optim.Adam(list(actor.parameters()), lr=config.learning_rate)
 
     fast_actor, fast_actor_target = copy.deepcopy(actor), copy.deepcopy(actor)
@@ -74,19 +86,26 @@ def test_td3_updates_match_cleanrl():
         torch.manual_seed(100 + step)  # CleanRL's critic update, verbatim
         with torch.no_grad():
             clipped_noise = (torch.randn_like(batch["actions"]) * config.policy_noise).clamp(
-                -config.noise_clip, config.noise_clip) * actor_target.action_scale
+                -config.noise_clip, config.noise_clip
+            ) * actor_target.action_scale
             next_actions = (actor_target(batch["next_obs"]) + clipped_noise).clamp(
-                actor.action_bias - actor.action_scale, actor.action_bias + actor.action_scale)
-            min_qf_next = torch.min(qf1_target(batch["next_obs"], next_actions),
-                                    qf2_target(batch["next_obs"], next_actions)).view(-1)
+                actor.action_bias - actor.action_scale, actor.action_bias + actor.action_scale
+            )
+            min_qf_next = torch.min(
+                qf1_target(batch["next_obs"], next_actions),
+                qf2_target(batch["next_obs"], next_actions),
+            ).view(-1)
             next_q = batch["rewards"] + (1 - batch["terminated"]) * config.gamma * min_qf_next
         qf_loss = F.mse_loss(qf1(batch["obs"], batch["actions"]).view(-1), next_q) + F.mse_loss(
-            qf2(batch["obs"], batch["actions"]).view(-1), next_q)
+            qf2(batch["obs"], batch["actions"]).view(-1), next_q
+        )
         q_optimizer.zero_grad()
         qf_loss.backward()
         q_optimizer.step()
         torch.manual_seed(100 + step)
-        fast_loss = td3.update_critics(critics, critics_target, fast_actor_target, fast_q_optimizer, batch, config)
+        fast_loss = td3.update_critics(
+            critics, critics_target, fast_actor_target, fast_q_optimizer, batch, config
+        )
         torch.testing.assert_close(fast_loss, qf_loss.detach(), rtol=1e-4, atol=1e-5)
 
         if step % config.policy_frequency == 0:
@@ -97,7 +116,9 @@ def test_td3_updates_match_cleanrl():
             with torch.no_grad():
                 for net, target in ((actor, actor_target), (qf1, qf1_target), (qf2, qf2_target)):
                     for param, target_param in zip(net.parameters(), target.parameters()):
-                        target_param.data.copy_(config.tau * param.data + (1 - config.tau) * target_param.data)
+                        target_param.data.copy_(
+                            config.tau * param.data + (1 - config.tau) * target_param.data
+                        )
             td3.update_actor(fast_actor, critics, fast_actor_optimizer, batch)
             polyak_update([(fast_actor, fast_actor_target), (critics, critics_target)], config.tau)
 
@@ -106,14 +127,20 @@ def test_td3_updates_match_cleanrl():
     for i, (net, target) in enumerate(((qf1, qf1_target), (qf2, qf2_target))):
         assert_close(net.state_dict(), critics.member_state_dict(i))
         assert_close(target.state_dict(), critics_target.member_state_dict(i))
-    assert not torch.equal(actor.fc1.weight, td3.Actor(OBS, ACT, low, high).fc1.weight)  # it did learn
+    assert not torch.equal(
+        actor.fc1.weight, td3.Actor(OBS, ACT, low, high).fc1.weight
+    )  # it did learn
 
 
 def test_sac_updates_match_cleanrl():
     config = sac.SACConfig()
     torch.manual_seed(2)
     low, high = -np.ones(ACT, np.float32), np.ones(ACT, np.float32)
-    actor, qf1, qf2 = sac.Actor(OBS, ACT, low, high), sac.SoftQNetwork(OBS, ACT), sac.SoftQNetwork(OBS, ACT)
+    actor, qf1, qf2 = (
+        sac.Actor(OBS, ACT, low, high),
+        sac.SoftQNetwork(OBS, ACT),
+        sac.SoftQNetwork(OBS, ACT),
+    )
     qf1_target, qf2_target = copy.deepcopy(qf1), copy.deepcopy(qf2)
     q_optimizer = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=config.q_lr)
     actor_optimizer = torch.optim.Adam(list(actor.parameters()), lr=config.policy_lr)
@@ -135,18 +162,28 @@ def test_sac_updates_match_cleanrl():
         torch.manual_seed(200 + step)  # CleanRL's update, verbatim
         with torch.no_grad():
             next_actions, next_log_pi, _ = actor.get_action(batch["next_obs"])
-            min_qf_next = torch.min(qf1_target(batch["next_obs"], next_actions),
-                                    qf2_target(batch["next_obs"], next_actions)) - alpha * next_log_pi
-            next_q = batch["rewards"] + (1 - batch["terminated"]) * config.gamma * min_qf_next.view(-1)
+            min_qf_next = (
+                torch.min(
+                    qf1_target(batch["next_obs"], next_actions),
+                    qf2_target(batch["next_obs"], next_actions),
+                )
+                - alpha * next_log_pi
+            )
+            next_q = batch["rewards"] + (1 - batch["terminated"]) * config.gamma * min_qf_next.view(
+                -1
+            )
         qf_loss = F.mse_loss(qf1(batch["obs"], batch["actions"]).view(-1), next_q) + F.mse_loss(
-            qf2(batch["obs"], batch["actions"]).view(-1), next_q)
+            qf2(batch["obs"], batch["actions"]).view(-1), next_q
+        )
         q_optimizer.zero_grad()
         qf_loss.backward()
         q_optimizer.step()
         if step % config.policy_frequency == 0:
             for _ in range(config.policy_frequency):
                 pi, log_pi, _ = actor.get_action(batch["obs"])
-                actor_loss = ((alpha * log_pi) - torch.min(qf1(batch["obs"], pi), qf2(batch["obs"], pi))).mean()
+                actor_loss = (
+                    (alpha * log_pi) - torch.min(qf1(batch["obs"], pi), qf2(batch["obs"], pi))
+                ).mean()
                 actor_optimizer.zero_grad()
                 actor_loss.backward()
                 actor_optimizer.step()
@@ -160,17 +197,21 @@ def test_sac_updates_match_cleanrl():
         with torch.no_grad():
             for net, target in ((qf1, qf1_target), (qf2, qf2_target)):
                 for param, target_param in zip(net.parameters(), target.parameters()):
-                    target_param.data.copy_(config.tau * param.data + (1 - config.tau) * target_param.data)
+                    target_param.data.copy_(
+                        config.tau * param.data + (1 - config.tau) * target_param.data
+                    )
 
         torch.manual_seed(200 + step)  # the fast path, as sac.train calls it
-        fast_loss = sac.update_critics(fast_actor, critics, critics_target, fast_q_optimizer, batch, fast_alpha,
-                                       config.gamma)  # fmt: skip
+        fast_loss = sac.update_critics(
+            fast_actor, critics, critics_target, fast_q_optimizer, batch, fast_alpha, config.gamma
+        )
         torch.testing.assert_close(fast_loss, qf_loss.detach(), rtol=1e-4, atol=1e-5)
         if step % config.policy_frequency == 0:
             for _ in range(config.policy_frequency):
                 sac.update_actor(fast_actor, critics, fast_actor_optimizer, batch, fast_alpha)
-                fast_alpha = sac.update_alpha(fast_actor, fast_log_alpha, fast_a_optimizer, batch["obs"],
-                                              target_entropy)  # fmt: skip
+                fast_alpha = sac.update_alpha(
+                    fast_actor, fast_log_alpha, fast_a_optimizer, batch["obs"], target_entropy
+                )
         polyak_update([(critics, critics_target)], config.tau)
 
     assert_close(actor.state_dict(), fast_actor.state_dict())
@@ -196,12 +237,20 @@ def test_numpy_actions_are_the_torch_actions_and_follow_the_weights():
         actor.load_state_dict({**actor.state_dict(), "fc2.bias": fresh.fc2.bias.detach()})
     with torch.no_grad():
         x = torch.as_tensor(obs, dtype=torch.float32)
-        np.testing.assert_allclose(np.stack([td3_numpy(o) for o in obs]), td3_actor(x).numpy(), rtol=1e-5, atol=1e-6)
-        np.testing.assert_allclose(np.stack([sac_deterministic(o) for o in obs]), sac_actor.get_action(x)[2].numpy(),
-                                   rtol=1e-5, atol=1e-6)  # fmt: skip
+        np.testing.assert_allclose(
+            np.stack([td3_numpy(o) for o in obs]), td3_actor(x).numpy(), rtol=1e-5, atol=1e-6
+        )
+        np.testing.assert_allclose(
+            np.stack([sac_deterministic(o) for o in obs]),
+            sac_actor.get_action(x)[2].numpy(),
+            rtol=1e-5,
+            atol=1e-6,
+        )
         for o in obs[:5]:  # the same draw from torch's generator, so the same sample
             torch.manual_seed(7)
-            expected = sac_actor.get_action(torch.as_tensor(o, dtype=torch.float32)[None])[0][0].numpy()
+            expected = sac_actor.get_action(torch.as_tensor(o, dtype=torch.float32)[None])[0][
+                0
+            ].numpy()
             torch.manual_seed(7)
             np.testing.assert_allclose(sac_sample(o), expected, rtol=1e-5, atol=1e-6)
     assert td3_numpy(obs[0]).dtype == np.float32
@@ -227,8 +276,12 @@ def test_ppo_numpy_rollout_step_is_get_action_and_value():
             assert np_value == pytest.approx(float(v[0, 0]), rel=1e-5, abs=1e-5)
             assert value(obs) == np_value
             with torch.no_grad():
-                np.testing.assert_allclose(mean(obs), agent.actor_mean(torch.as_tensor(obs)[None])[0].numpy(),
-                                           rtol=1e-5, atol=1e-6)  # fmt: skip
+                np.testing.assert_allclose(
+                    mean(obs),
+                    agent.actor_mean(torch.as_tensor(obs)[None])[0].numpy(),
+                    rtol=1e-5,
+                    atol=1e-6,
+                )
 
 
 def test_ppo_advantages_match_cleanrl():
@@ -239,7 +292,9 @@ def test_ppo_advantages_match_cleanrl():
     rewards, values = rng.normal(size=n).astype(np.float32), rng.normal(size=n).astype(np.float32)
     dones = (rng.random(n) < 0.1).astype(np.float32)
     next_value, next_done = 0.7, 0.0
-    advantages, returns = ppo.advantages_and_returns(rewards, values, dones, next_value, next_done, gamma, lam)
+    advantages, returns = ppo.advantages_and_returns(
+        rewards, values, dones, next_value, next_done, gamma, lam
+    )
     # CleanRL's loop, on torch tensors
     r, v, d = torch.from_numpy(rewards), torch.from_numpy(values), torch.from_numpy(dones)
     expected = torch.zeros(n)
@@ -263,28 +318,49 @@ def test_ppo_update_matches_cleanrl():
     agent = ppo.Agent(OBS, ACT)
     reference = copy.deepcopy(agent)
     g = torch.Generator().manual_seed(0)
-    rollout = {"obs": torch.randn(256, OBS, generator=g), "actions": torch.randn(256, ACT, generator=g),
-               "logprobs": torch.randn(256, generator=g) - 3, "values": torch.randn(256, generator=g),
-               "advantages": torch.randn(256, generator=g), "returns": torch.randn(256, generator=g)}  # fmt: skip
-    stats = ppo.update(agent, adam(agent.parameters(), 3e-4, eps=1e-5), rollout, config,
-                       torch.Generator().manual_seed(1))  # fmt: skip
+    rollout = {
+        "obs": torch.randn(256, OBS, generator=g),
+        "actions": torch.randn(256, ACT, generator=g),
+        "logprobs": torch.randn(256, generator=g) - 3,
+        "values": torch.randn(256, generator=g),
+        "advantages": torch.randn(256, generator=g),
+        "returns": torch.randn(256, generator=g),
+    }
+    stats = ppo.update(
+        agent,
+        adam(agent.parameters(), 3e-4, eps=1e-5),
+        rollout,
+        config,
+        torch.Generator().manual_seed(1),
+    )
 
-    optimizer = torch.optim.Adam(reference.parameters(), lr=3e-4, eps=1e-5)  # CleanRL's loop, verbatim
+    optimizer = torch.optim.Adam(
+        reference.parameters(), lr=3e-4, eps=1e-5
+    )  # CleanRL's loop, verbatim
     generator = torch.Generator().manual_seed(1)
     for _ in range(config.update_epochs):
         order = torch.randperm(256, generator=generator)
         for begin in range(0, 256, 64):
             mb = order[begin : begin + 64]
-            _, newlogprob, entropy, newvalue = reference.get_action_and_value(rollout["obs"][mb], rollout["actions"][mb])
+            _, newlogprob, entropy, newvalue = reference.get_action_and_value(
+                rollout["obs"][mb], rollout["actions"][mb]
+            )
             logratio = newlogprob - rollout["logprobs"][mb]
             ratio = logratio.exp()
             mb_adv = rollout["advantages"][mb]
             mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
             pg_loss = torch.max(-mb_adv * ratio, -mb_adv * torch.clamp(ratio, 0.8, 1.2)).mean()
             newvalue = newvalue.view(-1)
-            v_clipped = rollout["values"][mb] + torch.clamp(newvalue - rollout["values"][mb], -0.2, 0.2)
-            v_loss = 0.5 * torch.max((newvalue - rollout["returns"][mb]) ** 2,
-                                     (v_clipped - rollout["returns"][mb]) ** 2).mean()
+            v_clipped = rollout["values"][mb] + torch.clamp(
+                newvalue - rollout["values"][mb], -0.2, 0.2
+            )
+            v_loss = (
+                0.5
+                * torch.max(
+                    (newvalue - rollout["returns"][mb]) ** 2,
+                    (v_clipped - rollout["returns"][mb]) ** 2,
+                ).mean()
+            )
             loss = pg_loss - 0.0 * entropy.mean() + v_loss * 0.5
             optimizer.zero_grad()
             loss.backward()

@@ -12,12 +12,20 @@ from snapshotrl import SnapshotReset
 from snapshotrl.demo import LinearPolicy
 
 
-def collect(env_id: str, episodes: int = 3, every: int = 10, **make_kwargs) -> snapshotrl.SnapshotDataset:
+def collect(
+    env_id: str, episodes: int = 3, every: int = 10, **make_kwargs
+) -> snapshotrl.SnapshotDataset:
     env = gym.make(env_id, **make_kwargs)
     policy = LinearPolicy(env, seed=0)
     # A value that grows with the step, so the clusters are meaningful and unequal in size.
-    return snapshotrl.collect(env, policy, episodes=episodes, every=every, seed=1,
-                              value_fn=lambda obs: float(np.square(obs).sum()))  # fmt: skip
+    return snapshotrl.collect(
+        env,
+        policy,
+        episodes=episodes,
+        every=every,
+        seed=1,
+        value_fn=lambda obs: float(np.square(obs).sum()),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -38,14 +46,23 @@ def run(env: gym.Env, steps: int, seed: int = 0) -> list[dict]:
         _, _, terminated, truncated, info = env.step(action)
         length += 1
         if terminated or truncated:
-            episodes.append({"start": start_info, "length": length, "terminated": terminated,
-                             "truncated": truncated, "info": info})  # fmt: skip
+            episodes.append(
+                {
+                    "start": start_info,
+                    "length": length,
+                    "terminated": terminated,
+                    "truncated": truncated,
+                    "info": info,
+                }
+            )
             start_info, length = env.reset()[1], 0
     return episodes
 
 
 def test_clusters_are_drawn_about_equally(hopper_ds):
-    env = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, clusters=4, truncate=1, phase_steps=10**9, seed=0)
+    env = SnapshotReset(
+        gym.make("Hopper-v4"), hopper_ds, clusters=4, truncate=1, phase_steps=10**9, seed=0
+    )
     clusters = []
     for _ in range(4000):
         clusters.append(env.reset()[1]["snapshot"]["cluster"])
@@ -56,7 +73,9 @@ def test_clusters_are_drawn_about_equally(hopper_ds):
     assert np.allclose(shares, 0.25, atol=0.03)
     uniform = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, clusters=None, seed=0)
     drawn = [uniform.reset()[1]["snapshot"]["index"] for _ in range(4000)]
-    assert np.allclose(np.bincount(env.labels[drawn], minlength=4) / 4000, sizes / sizes.sum(), atol=0.03)
+    assert np.allclose(
+        np.bincount(env.labels[drawn], minlength=4) / 4000, sizes / sizes.sum(), atol=0.03
+    )
 
 
 def test_a_reset_puts_the_env_exactly_where_restoring_by_hand_does(hopper_ds):
@@ -76,8 +95,13 @@ def test_a_reset_puts_the_env_exactly_where_restoring_by_hand_does(hopper_ds):
 
 
 def test_stt_truncates_after_exactly_t_steps(cheetah_ds):
-    env = SnapshotReset(gym.make("HalfCheetah-v5", max_episode_steps=200), cheetah_ds, truncate=25,
-                        phase_steps=10**9, seed=0)  # fmt: skip
+    env = SnapshotReset(
+        gym.make("HalfCheetah-v5", max_episode_steps=200),
+        cheetah_ds,
+        truncate=25,
+        phase_steps=10**9,
+        seed=0,
+    )
     episodes = run(env, 500)
     assert len(episodes) == 20  # HalfCheetah never terminates: every episode is T steps
     for e in episodes:  # late snapshots (step > 175 of 200) get their T steps too
@@ -93,8 +117,13 @@ def test_terminated_episodes_are_not_relabelled(hopper_ds):
 
 
 def test_no_stt_keeps_the_envs_own_horizon_from_the_teachers_start(cheetah_ds):
-    env = SnapshotReset(gym.make("HalfCheetah-v5", max_episode_steps=200), cheetah_ds, truncate=None,
-                        phase_steps=10**9, seed=1)  # fmt: skip
+    env = SnapshotReset(
+        gym.make("HalfCheetah-v5", max_episode_steps=200),
+        cheetah_ds,
+        truncate=None,
+        phase_steps=10**9,
+        seed=1,
+    )
     episodes = run(env, 1500)
     assert len(episodes) >= 5
     for e in episodes:
@@ -103,7 +132,9 @@ def test_no_stt_keeps_the_envs_own_horizon_from_the_teachers_start(cheetah_ds):
 
 @pytest.mark.parametrize("phase_steps", [0, 1, 37, 250])
 def test_the_phase_ends_at_exactly_phase_steps(hopper_ds, phase_steps):
-    env = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, truncate=30, phase_steps=phase_steps, seed=0)
+    env = SnapshotReset(
+        gym.make("Hopper-v4"), hopper_ds, truncate=30, phase_steps=phase_steps, seed=0
+    )
     episodes = run(env, phase_steps + 400)
     phase_lengths, after = [], []
     steps = 0
@@ -116,7 +147,9 @@ def test_the_phase_ends_at_exactly_phase_steps(hopper_ds, phase_steps):
     assert after and all("snapshot" not in e["start"] for e in after)
     assert any(e["length"] > 30 for e in after) or phase_steps == 250  # no STT after weaning
     assert env.total_steps == phase_steps + 400 and not env.in_phase
-    assert [s.snapshot >= 0 for s in env.starts] == ["snapshot" in e["start"] for e in episodes] + [False]
+    assert [s.snapshot >= 0 for s in env.starts] == ["snapshot" in e["start"] for e in episodes] + [
+        False
+    ]
 
 
 def test_after_the_phase_the_wrapper_is_transparent(hopper_ds):
@@ -165,7 +198,9 @@ def test_seeded_resets_are_reproducible(hopper_ds):
     assert indices(4) == indices(4) and indices(4) != indices(5)
     a = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, seed=9)
     b = SnapshotReset(gym.make("Hopper-v4"), hopper_ds, seed=9)
-    assert [a.reset()[1]["snapshot"]["index"] for _ in range(20)] == [b.reset()[1]["snapshot"]["index"] for _ in range(20)]
+    assert [a.reset()[1]["snapshot"]["index"] for _ in range(20)] == [
+        b.reset()[1]["snapshot"]["index"] for _ in range(20)
+    ]
 
 
 def vector_starts(envs) -> list[list]:
@@ -173,10 +208,20 @@ def vector_starts(envs) -> list[list]:
 
 
 @pytest.mark.parametrize("vectorization", ["sync", "async"])
-@pytest.mark.parametrize("mode", [gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP])
+@pytest.mark.parametrize(
+    "mode", [gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP]
+)
 def test_vector_envs_split_the_phase_and_sample_their_own_snapshots(hopper_ds, vectorization, mode):
-    envs = snapshotrl.make_vector_env("Hopper-v4", 3, hopper_ds, vectorization=vectorization,
-                                      autoreset_mode=mode, phase_steps=301, truncate=10, seed=0)  # fmt: skip
+    envs = snapshotrl.make_vector_env(
+        "Hopper-v4",
+        3,
+        hopper_ds,
+        vectorization=vectorization,
+        autoreset_mode=mode,
+        phase_steps=301,
+        truncate=10,
+        seed=0,
+    )
     try:
         envs.reset(seed=0)
         envs.action_space.seed(0)
@@ -227,7 +272,10 @@ def test_refuses_a_dataset_without_values_when_clustering():
 
 def test_refuses_an_empty_dataset(hopper_ds):
     empty = snapshotrl.SnapshotDataset(
-        hopper_ds.fingerprint, {k: v[:0] for k, v in hopper_ds._arrays.items()}, hopper_ds.values[:0], {}
+        hopper_ds.fingerprint,
+        {k: v[:0] for k, v in hopper_ds._arrays.items()},
+        hopper_ds.values[:0],
+        {},
     )
     with pytest.raises(ValueError, match="empty"):
         SnapshotReset(gym.make("Hopper-v4"), empty)

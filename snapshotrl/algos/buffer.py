@@ -19,8 +19,16 @@ class ReplayBuffer:
 
     def __init__(self, capacity: int, obs_dim: int, act_dim: int, device: str = "cpu") -> None:
         self.capacity, self.device = int(capacity), torch.device(device)
-        shapes = {"obs": (obs_dim,), "actions": (act_dim,), "rewards": (), "next_obs": (obs_dim,), "terminated": ()}
-        self.arrays = {name: np.zeros((self.capacity, *shapes[name]), dtype=np.float32) for name in self.FIELDS}
+        shapes = {
+            "obs": (obs_dim,),
+            "actions": (act_dim,),
+            "rewards": (),
+            "next_obs": (obs_dim,),
+            "terminated": (),
+        }
+        self.arrays = {
+            name: np.zeros((self.capacity, *shapes[name]), dtype=np.float32) for name in self.FIELDS
+        }
         self.tensors = {name: torch.from_numpy(array) for name, array in self.arrays.items()}
         self.size = self.position = 0
 
@@ -34,7 +42,10 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
         index = torch.randint(self.size, (batch_size,), generator=generator)
-        return {name: t.index_select(0, index).to(self.device, non_blocking=True) for name, t in self.tensors.items()}
+        return {
+            name: t.index_select(0, index).to(self.device, non_blocking=True)
+            for name, t in self.tensors.items()
+        }
 
     def state_dict(self) -> dict[str, Any]:
         """The stored transitions, oldest first (so a buffer of another capacity can take them)."""
@@ -42,8 +53,12 @@ class ReplayBuffer:
         if self.size == self.capacity:
             order = np.roll(order, -self.position)
         index = torch.from_numpy(order)
-        return {"size": self.size, "position": self.position, "capacity": self.capacity,
-                **{name: self.tensors[name].index_select(0, index) for name in self.FIELDS}}  # fmt: skip
+        return {
+            "size": self.size,
+            "position": self.position,
+            "capacity": self.capacity,
+            **{name: self.tensors[name].index_select(0, index) for name in self.FIELDS},
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         size = int(state["size"])

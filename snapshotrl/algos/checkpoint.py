@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -79,9 +80,15 @@ class Checkpointer:
     ``extra()`` (an algorithm's own state, plain values) go too.
     """
 
-    def __init__(self, path: Path, modules: dict[str, Any], np_rng: np.random.Generator,
-                 generator: torch.Generator, buffer: ReplayBuffer | None = None,
-                 extra: Callable[[], dict[str, Any]] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        path: Path,
+        modules: dict[str, Any],
+        np_rng: np.random.Generator,
+        generator: torch.Generator,
+        buffer: ReplayBuffer | None = None,
+        extra: Callable[[], dict[str, Any]] | None = None,
+    ) -> None:
         self.path, self.modules, self.np_rng = Path(path), modules, np_rng
         self.generator, self.buffer, self.extra = generator, buffer, extra
 
@@ -90,14 +97,17 @@ class Checkpointer:
 
     def save(self, step: int, wall_time: float, env: gym.Env, obs: np.ndarray) -> None:
         state = {
-            "step": step, "wall_time": wall_time,
+            "step": step,
+            "wall_time": wall_time,
             "modules": {name: m.state_dict() for name, m in self.modules.items()},
-            "numpy_rng": json.dumps(self.np_rng.bit_generator.state), "torch_rng": torch.get_rng_state(),
-            "generator": self.generator.get_state(), "env": env_state(env, obs),
+            "numpy_rng": json.dumps(self.np_rng.bit_generator.state),
+            "torch_rng": torch.get_rng_state(),
+            "generator": self.generator.get_state(),
+            "env": env_state(env, obs),
             "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
             "buffer": self.buffer.state_dict() if self.buffer is not None else None,
             "extra": self.extra() if self.extra is not None else None,
-        }  # fmt: skip
+        }
         save_atomic(state, self.path)
 
     def load(self, env: gym.Env) -> tuple[int, float, np.ndarray, Any]:
@@ -109,7 +119,11 @@ class Checkpointer:
             self.buffer.load_state_dict(state["buffer"])
         self.np_rng.bit_generator.state = json.loads(state["numpy_rng"])
         torch.set_rng_state(state["torch_rng"])
-        if state["cuda_rng"] and torch.cuda.is_available() and len(state["cuda_rng"]) == torch.cuda.device_count():
+        if (
+            state["cuda_rng"]
+            and torch.cuda.is_available()
+            and len(state["cuda_rng"]) == torch.cuda.device_count()
+        ):
             torch.cuda.set_rng_state_all(state["cuda_rng"])  # TD3's and SAC's noise is drawn there
         self.generator.set_state(state["generator"])
         obs = load_env_state(env, state["env"])
@@ -120,20 +134,38 @@ class Checkpointer:
 # Model files
 
 
-def model_header(algorithm: str, config: Any, obs_dim: int, act_dim: int, low: np.ndarray, high: np.ndarray,
-                 steps: int, trained_from: str = "") -> dict[str, Any]:  # fmt: skip
+def model_header(
+    algorithm: str,
+    config: Any,
+    obs_dim: int,
+    act_dim: int,
+    low: np.ndarray,
+    high: np.ndarray,
+    steps: int,
+    trained_from: str = "",
+) -> dict[str, Any]:
     """What every saved model starts with: enough to check it against an env.
 
     ``steps`` counts every step the networks were trained for, those of a model they were
     started from (``trained_from``, its description) included.
     """
-    return {"algorithm": algorithm, "env_id": config.env_id, "env_kwargs": json.dumps(config.env_kwargs),
-            "obs_dim": obs_dim, "act_dim": act_dim, "low": torch.as_tensor(low), "high": torch.as_tensor(high),
-            "steps": steps, "seed": config.seed, "trained_from": trained_from}  # fmt: skip
+    return {
+        "algorithm": algorithm,
+        "env_id": config.env_id,
+        "env_kwargs": json.dumps(config.env_kwargs),
+        "obs_dim": obs_dim,
+        "act_dim": act_dim,
+        "low": torch.as_tensor(low),
+        "high": torch.as_tensor(high),
+        "steps": steps,
+        "seed": config.seed,
+        "trained_from": trained_from,
+    }
 
 
-def load_initial_networks(path: str, algorithm: str, config: Any,
-                          networks: dict[str, torch.nn.Module]) -> tuple[int, str]:  # fmt: skip
+def load_initial_networks(
+    path: str, algorithm: str, config: Any, networks: dict[str, torch.nn.Module]
+) -> tuple[int, str]:
     """Load ``networks`` from a saved model of the same algorithm and env, to fine-tune it.
 
     Returns the steps the model was trained for and a one-line description of it.
@@ -143,17 +175,23 @@ def load_initial_networks(path: str, algorithm: str, config: Any,
     except FileNotFoundError:
         raise FileNotFoundError(f"init_from: no model at {path}") from None
     except Exception as error:
-        raise ValueError(f"init_from: {path} is not a readable model ({type(error).__name__})") from None
+        raise ValueError(
+            f"init_from: {path} is not a readable model ({type(error).__name__})"
+        ) from None
     if not isinstance(saved, dict) or saved.get("algorithm") != algorithm:
         found = saved.get("algorithm") if isinstance(saved, dict) else type(saved).__name__
         raise ValueError(f"init_from: {path} holds a {found} model, not a {algorithm} one")
     if saved.get("env_id") != config.env_id:
-        raise ValueError(f"init_from: {path} was trained on {saved.get('env_id')}, not {config.env_id}")
+        raise ValueError(
+            f"init_from: {path} was trained on {saved.get('env_id')}, not {config.env_id}"
+        )
     for name, network in networks.items():
         try:
             network.load_state_dict(saved[name])
         except (KeyError, RuntimeError) as error:
-            raise ValueError(f"init_from: {path} has no {name} that fits ({type(error).__name__})") from None
+            raise ValueError(
+                f"init_from: {path} has no {name} that fits ({type(error).__name__})"
+            ) from None
     steps = int(saved.get("steps", 0))
     earlier = saved.get("trained_from") or ""
     return steps, f"{path} ({steps} steps{'; ' + earlier if earlier else ''})"

@@ -8,7 +8,8 @@ import dataclasses
 import inspect
 import json
 import textwrap
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from ..checks import count_rule
 from .config import minimum_of
@@ -22,8 +23,12 @@ def field_docs(config_type: type) -> dict[str, str]:
             continue
         body = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0].body
         for node, following in zip(body, body[1:]):
-            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-                    and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)):  # fmt: skip
+            if (
+                isinstance(node, ast.AnnAssign)
+                and isinstance(node.target, ast.Name)
+                and isinstance(following, ast.Expr)
+                and isinstance(following.value, ast.Constant)
+            ):
                 docs[node.target.id] = str(following.value.value).strip()
     return docs
 
@@ -44,8 +49,13 @@ def int_at_least(minimum: int):
     return parse
 
 
-def add_config_arguments(parser: argparse.ArgumentParser, config_type: type, skip: Sequence[str] = (),
-                         flags: dict[str, Sequence[str]] | None = None, only_given: bool = False) -> None:  # fmt: skip
+def add_config_arguments(
+    parser: argparse.ArgumentParser,
+    config_type: type,
+    skip: Sequence[str] = (),
+    flags: dict[str, Sequence[str]] | None = None,
+    only_given: bool = False,
+) -> None:
     """One flag per field of ``config_type`` (``--learning-starts`` for ``learning_starts``), its
     type, range and choices from the field's metadata (algos/config.py), its help the field's
     docstring. ``flags`` renames some (``{"env_id": ["--env", "--env-id"]}``); with
@@ -62,7 +72,9 @@ def add_config_arguments(parser: argparse.ArgumentParser, config_type: type, ski
         if isinstance(default, bool):
             parser.add_argument(*names, action=argparse.BooleanOptionalAction, **given)
         elif isinstance(default, dict):
-            parser.add_argument(*names, type=json.loads, **{**given, "help": given["help"] + "; JSON"})
+            parser.add_argument(
+                *names, type=json.loads, **{**given, "help": given["help"] + "; JSON"}
+            )
         elif isinstance(default, int):
             parser.add_argument(*names, type=int_at_least(minimum_of(f)), **given)
         elif f.metadata.get("choices"):
@@ -90,13 +102,23 @@ def parse_assignments(items: Sequence[str]) -> dict[str, Any]:
 
 
 def config_from_args(config_type: type, args: argparse.Namespace) -> Any:
-    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(config_type) if hasattr(args, f.name)}
+    values = {
+        f.name: getattr(args, f.name)
+        for f in dataclasses.fields(config_type)
+        if hasattr(args, f.name)
+    }
     return config_type(**values)
 
 
-def parse_config(config_type: type, argv: Sequence[str] | None, description: str | None) -> tuple[Any, bool]:
-    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+def parse_config(
+    config_type: type, argv: Sequence[str] | None, description: str | None
+) -> tuple[Any, bool]:
+    parser = argparse.ArgumentParser(
+        description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     add_config_arguments(parser, config_type)
-    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    parser.add_argument(
+        "--resume", action="store_true", help="continue the run in --out from its checkpoint"
+    )
     args = parser.parse_args(argv)
     return config_from_args(config_type, args), args.resume

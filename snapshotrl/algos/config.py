@@ -35,9 +35,17 @@ METHOD = "method"  # S3RL's and JSRL's parameters: a tag (K3, T50) when the meth
 HYPER = "hyper"  # the default: hyper-parameters, env kwargs, numerics: a tag when off its default
 
 
-def setting(default: Any = dataclasses.MISSING, *, kind: str = HYPER, minimum: int | None = None,
-            choices: tuple[str, ...] = (), tag: str = "", extendable: bool = False, recorded: bool = True,
-            factory: Any = dataclasses.MISSING) -> Any:  # fmt: skip
+def setting(
+    default: Any = dataclasses.MISSING,
+    *,
+    kind: str = HYPER,
+    minimum: int | None = None,
+    choices: tuple[str, ...] = (),
+    tag: str = "",
+    extendable: bool = False,
+    recorded: bool = True,
+    factory: Any = dataclasses.MISSING,
+) -> Any:
     """A config field with what the rest of the package needs to know about it.
 
     ``minimum``: the smallest integer it takes (by default 1 for an integer hyper-parameter or
@@ -45,8 +53,14 @@ def setting(default: Any = dataclasses.MISSING, *, kind: str = HYPER, minimum: i
     ``extendable``: a longer value may be given on resume (total_timesteps of TD3 and SAC);
     ``recorded=False``: left out of ``config.json`` (the output path: a machine's path).
     """
-    metadata = {"kind": kind, "minimum": minimum, "choices": choices, "tag": tag, "extendable": extendable,
-                "recorded": recorded}  # fmt: skip
+    metadata = {
+        "kind": kind,
+        "minimum": minimum,
+        "choices": choices,
+        "tag": tag,
+        "extendable": extendable,
+        "recorded": recorded,
+    }
     if factory is not dataclasses.MISSING:
         return dataclasses.field(default_factory=factory, metadata=metadata)
     return dataclasses.field(default=default, metadata=metadata)
@@ -204,7 +218,9 @@ def config_type(algo: str) -> type:
     try:
         return CONFIGS[algo]
     except KeyError:
-        raise ValueError(f"unknown algorithm {algo!r}; choose one of {', '.join(ALGORITHMS)}") from None
+        raise ValueError(
+            f"unknown algorithm {algo!r}; choose one of {', '.join(ALGORITHMS)}"
+        ) from None
 
 
 # --------------------------------------------------------------------------------------
@@ -229,8 +245,10 @@ def fields_of(config: Any) -> dict[str, dataclasses.Field]:
 
 def defaults(config: Any) -> dict[str, Any]:
     """The default value of every field of a config class."""
-    return {f.name: (f.default if f.default is not dataclasses.MISSING else f.default_factory())
-            for f in dataclasses.fields(config)}  # fmt: skip
+    return {
+        f.name: (f.default if f.default is not dataclasses.MISSING else f.default_factory())
+        for f in dataclasses.fields(config)
+    }
 
 
 def names_of_kind(config: Any, *kinds: str) -> set[str]:
@@ -250,8 +268,14 @@ def extendable(config: Any) -> bool:
 
 def record(config: Any, algo: str) -> dict[str, Any]:
     """What ``config.json`` holds: the algorithm and every recorded setting (no machine paths)."""
-    return {"algorithm": algo, **{f.name: getattr(config, f.name) for f in dataclasses.fields(config)
-                                  if f.metadata.get("recorded", True)}}  # fmt: skip
+    return {
+        "algorithm": algo,
+        **{
+            f.name: getattr(config, f.name)
+            for f in dataclasses.fields(config)
+            if f.metadata.get("recorded", True)
+        },
+    }
 
 
 def check_settings(config: Any, algo: str, settings: dict[str, Any]) -> dict[str, Any]:
@@ -268,7 +292,11 @@ def check_settings(config: Any, algo: str, settings: dict[str, Any]) -> dict[str
         f = fields[name]
         kind = str(f.type)
         if kind == "int":
-            if isinstance(value, numbers.Real) and not isinstance(value, bool) and float(value).is_integer():
+            if (
+                isinstance(value, numbers.Real)
+                and not isinstance(value, bool)
+                and float(value).is_integer()
+            ):
                 value = checked[name] = int(value)  # 3e5, or a numpy integer
             if not isinstance(value, int) or isinstance(value, bool):
                 raise ValueError(f"{name} must be an integer, got {value!r}")

@@ -10,7 +10,7 @@ and other tools read them unchanged.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 import torch.nn as nn
@@ -32,14 +32,22 @@ class CriticEnsemble(nn.Module):
         super().__init__()
         self.size = len(critics)
         for layer in LAYERS:
-            linears = [getattr(critic, layer) if hasattr(critic, layer) else critic[layer] for critic in critics]
+            linears = [
+                getattr(critic, layer) if hasattr(critic, layer) else critic[layer]
+                for critic in critics
+            ]
             weight = torch.stack([linear.weight.detach().T for linear in linears]).contiguous()
             bias = torch.stack([linear.bias.detach()[None] for linear in linears]).contiguous()
             self.register_parameter(f"{layer}_weight", nn.Parameter(weight))  # (n, in, out)
             self.register_parameter(f"{layer}_bias", nn.Parameter(bias))  # (n, 1, out)
 
-    def forward(self, obs: torch.Tensor, action: torch.Tensor, members: int | None = None,
-                frozen: bool = False) -> torch.Tensor:  # fmt: skip
+    def forward(
+        self,
+        obs: torch.Tensor,
+        action: torch.Tensor,
+        members: int | None = None,
+        frozen: bool = False,
+    ) -> torch.Tensor:
         """Q-values, shape (n, batch); ``members=k``: only the first k critics.
 
         ``frozen``: no gradient reaches the critics' weights, only the inputs (the actor's
@@ -55,7 +63,9 @@ class CriticEnsemble(nn.Module):
                 weight, bias = weight.detach(), bias.detach()
             x = torch.baddbmm(bias, x, weight)
             if i < len(LAYERS) - 1:
-                x = torch.relu_(x)  # in place: baddbmm needs its inputs for backward, not its output
+                x = torch.relu_(
+                    x
+                )  # in place: baddbmm needs its inputs for backward, not its output
         return x.squeeze(-1)
 
     def member_state_dict(self, i: int) -> dict[str, torch.Tensor]:
@@ -67,7 +77,9 @@ class CriticEnsemble(nn.Module):
             for layer in LAYERS:
                 weight, bias = getattr(self, f"{layer}_weight"), getattr(self, f"{layer}_bias")
                 if state[f"{layer}.weight"].T.shape != weight[i].shape:
-                    raise RuntimeError(f"{layer}.weight: shape {tuple(state[f'{layer}.weight'].shape)} does not fit")
+                    raise RuntimeError(
+                        f"{layer}.weight: shape {tuple(state[f'{layer}.weight'].shape)} does not fit"
+                    )
                 weight[i].copy_(state[f"{layer}.weight"].T)
                 bias[i, 0].copy_(state[f"{layer}.bias"])
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -18,8 +19,11 @@ def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> gym.Env:
     return gym.wrappers.RecordEpisodeStatistics(gym.make(env_id, **(env_kwargs or {})))
 
 
-def make_train_env(config: Any, dataset: SnapshotDataset | None,
-                   teacher: Callable[[np.ndarray], np.ndarray] | None = None) -> gym.Env:  # fmt: skip
+def make_train_env(
+    config: Any,
+    dataset: SnapshotDataset | None,
+    teacher: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> gym.Env:
     """The training env of ``config.method``: the method only changes how this env is built.
 
     ``dataset`` is the teacher's snapshots (the snapshot methods), ``teacher`` its policy (jsrl).
@@ -31,8 +35,13 @@ def make_train_env(config: Any, dataset: SnapshotDataset | None,
     if settings.get("jump_start"):
         if teacher is None:
             raise ValueError(f"method {config.method!r} needs a teacher policy")
-        return JumpStart(env, teacher, horizon=config.jsrl_horizon or None, stages=config.jsrl_stages,
-                         phase_steps=config.phase_steps)  # fmt: skip
+        return JumpStart(
+            env,
+            teacher,
+            horizon=config.jsrl_horizon or None,
+            stages=config.jsrl_stages,
+            phase_steps=config.phase_steps,
+        )
     if settings["snapshots"] and dataset is None:
         raise ValueError(f"method {config.method!r} needs a snapshot dataset")
     return SnapshotReset(

@@ -3,7 +3,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -36,8 +37,15 @@ class Evaluations:
     far lower at the end of a run than at their best, and a teacher is wanted at its best.
     """
 
-    def __init__(self, files: Any, config: Any, policy: Callable[[np.ndarray], np.ndarray], train_env: gym.Env,
-                 progress: Any, model: Callable[[int], dict[str, Any]] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        files: Any,
+        config: Any,
+        policy: Callable[[np.ndarray], np.ndarray],
+        train_env: gym.Env,
+        progress: Any,
+        model: Callable[[int], dict[str, Any]] | None = None,
+    ) -> None:
         self.files, self.config, self.policy = files, config, policy
         self.env = make_env(config.env_id, config.env_kwargs)  # never through SnapshotReset
         self.train_env, self.progress, self.model = train_env, progress, model
@@ -53,16 +61,19 @@ class Evaluations:
         if (step % self.config.eval_every and not final) or step in self.done:
             return
         # The seeds depend on the step only, so a resumed run evaluates exactly as a whole one.
-        returns, lengths = evaluate(self.policy, self.env, self.config.eval_episodes,
-                                    seed=self.config.seed + 10_000 + step)  # fmt: skip
+        returns, lengths = evaluate(
+            self.policy, self.env, self.config.eval_episodes, seed=self.config.seed + 10_000 + step
+        )
         in_phase = bool(getattr(self.train_env, "in_phase", False))
         self.files.log_evaluation(step, returns, lengths, wall_time, in_phase)
         self.done.add(step)
         self.progress.last_eval = float(returns.mean())
         if self.model is not None and returns.mean() > self.best:
             self.best = float(returns.mean())
-            selected = (f"the best of the run's evaluations ({self.config.eval_episodes} episodes every "
-                        f"{self.config.eval_every} steps): {self.best:.1f} at step {step} of the run")  # fmt: skip
+            selected = (
+                f"the best of the run's evaluations ({self.config.eval_episodes} episodes every "
+                f"{self.config.eval_every} steps): {self.best:.1f} at step {step} of the run"
+            )
             save_atomic({**self.model(step), "selected": selected}, self.files.dir.best_model)
 
     def close(self) -> None:

@@ -16,8 +16,9 @@ observation is at hand (no vector-env autoreset to get wrong).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -28,7 +29,6 @@ from torch.distributions.normal import Normal
 from snapshotrl.algos import checkpoint, envs, evaluation, run_files, torch_utils
 from snapshotrl.algos.config import PPOConfig
 from snapshotrl.dataset import SnapshotDataset
-
 
 
 class RunningMeanStd:
@@ -47,11 +47,18 @@ class RunningMeanStd:
         self.count = total
 
     def state_dict(self) -> dict[str, Any]:
-        return {"mean": torch.from_numpy(np.asarray(self.mean, np.float64)),
-                "var": torch.from_numpy(np.asarray(self.var, np.float64)), "count": float(self.count)}  # fmt: skip
+        return {
+            "mean": torch.from_numpy(np.asarray(self.mean, np.float64)),
+            "var": torch.from_numpy(np.asarray(self.var, np.float64)),
+            "count": float(self.count),
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.mean, self.var, self.count = state["mean"].numpy(), state["var"].numpy(), float(state["count"])
+        self.mean, self.var, self.count = (
+            state["mean"].numpy(),
+            state["var"].numpy(),
+            float(state["count"]),
+        )
 
 
 def normalize_obs(obs: np.ndarray, rms: RunningMeanStd) -> np.ndarray:
@@ -68,15 +75,19 @@ class Agent(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int) -> None:
         super().__init__()
         self.critic = nn.Sequential(
-            layer_init(nn.Linear(obs_dim, 64)), nn.Tanh(),
-            layer_init(nn.Linear(64, 64)), nn.Tanh(),
+            layer_init(nn.Linear(obs_dim, 64)),
+            nn.Tanh(),
+            layer_init(nn.Linear(64, 64)),
+            nn.Tanh(),
             layer_init(nn.Linear(64, 1), std=1.0),
-        )  # fmt: skip
+        )
         self.actor_mean = nn.Sequential(
-            layer_init(nn.Linear(obs_dim, 64)), nn.Tanh(),
-            layer_init(nn.Linear(64, 64)), nn.Tanh(),
+            layer_init(nn.Linear(obs_dim, 64)),
+            nn.Tanh(),
+            layer_init(nn.Linear(64, 64)),
+            nn.Tanh(),
             layer_init(nn.Linear(64, act_dim), std=0.01),
-        )  # fmt: skip
+        )
         self.actor_logstd = nn.Parameter(torch.zeros(1, act_dim))
 
     def get_value(self, x: torch.Tensor) -> torch.Tensor:
@@ -85,14 +96,20 @@ class Agent(nn.Module):
     def get_action_and_value(self, x: torch.Tensor, action: torch.Tensor | None = None):
         action_mean = self.actor_mean(x)
         action_logstd = self.actor_logstd.expand_as(action_mean)
-        probs = Normal(action_mean, torch.exp(action_logstd), validate_args=False)  # checks cost more than the math
+        probs = Normal(
+            action_mean, torch.exp(action_logstd), validate_args=False
+        )  # checks cost more than the math
         if action is None:
             action = probs.sample()
         return action, probs.log_prob(action).sum(1), probs.entropy().sum(1), self.critic(x)
 
-    def torch_forward(self, device: torch.device) -> tuple[Callable[[np.ndarray], tuple[np.ndarray, float, float]],
-                                                          Callable[[np.ndarray], float],
-                                                          Callable[[np.ndarray], np.ndarray]]:  # fmt: skip
+    def torch_forward(
+        self, device: torch.device
+    ) -> tuple[
+        Callable[[np.ndarray], tuple[np.ndarray, float, float]],
+        Callable[[np.ndarray], float],
+        Callable[[np.ndarray], np.ndarray],
+    ]:
         """(act, value, mean) for one normalised observation, in torch on ``device``: what
         :meth:`numpy_forward` computes, for devices other than the CPU."""
 
@@ -114,8 +131,13 @@ class Agent(nn.Module):
 
         return act, value, mean
 
-    def numpy_forward(self) -> tuple[Callable[[np.ndarray], tuple[np.ndarray, float, float]],
-                                     Callable[[np.ndarray], float], Callable[[np.ndarray], np.ndarray]]:  # fmt: skip
+    def numpy_forward(
+        self,
+    ) -> tuple[
+        Callable[[np.ndarray], tuple[np.ndarray, float, float]],
+        Callable[[np.ndarray], float],
+        Callable[[np.ndarray], np.ndarray],
+    ]:
         """(act, value, mean) for one normalised observation, computed by numpy on views of the
         weights (CPU only): ``act`` returns (sampled action, its log-probability, V(obs)) as
         ``get_action_and_value`` does, drawing the sample from torch's generator the same way;
@@ -148,8 +170,13 @@ class Agent(nn.Module):
         return act, value, mean
 
 
-def update(agent: Agent, optimizer: torch.optim.Optimizer, rollout: dict[str, torch.Tensor], config: PPOConfig,
-           generator: torch.Generator) -> dict[str, torch.Tensor]:  # fmt: skip
+def update(
+    agent: Agent,
+    optimizer: torch.optim.Optimizer,
+    rollout: dict[str, torch.Tensor],
+    config: PPOConfig,
+    generator: torch.Generator,
+) -> dict[str, torch.Tensor]:
     """CleanRL's PPO update on one rollout (``obs``, ``actions``, ``logprobs``, ``values``,
     ``advantages``, ``returns``): ``update_epochs`` passes over shuffled minibatches of the
     clipped surrogate, clipped value loss and entropy bonus. Returns the last minibatch's
@@ -161,7 +188,9 @@ def update(agent: Agent, optimizer: torch.optim.Optimizer, rollout: dict[str, to
         order = torch.randperm(batch_size, generator=generator)
         for begin in range(0, batch_size, minibatch_size):
             mb = order[begin : begin + minibatch_size]
-            _, newlogprob, entropy, newvalue = agent.get_action_and_value(rollout["obs"][mb], rollout["actions"][mb])
+            _, newlogprob, entropy, newvalue = agent.get_action_and_value(
+                rollout["obs"][mb], rollout["actions"][mb]
+            )
             logratio = newlogprob - rollout["logprobs"][mb]
             ratio = logratio.exp()
             with torch.no_grad():
@@ -169,14 +198,20 @@ def update(agent: Agent, optimizer: torch.optim.Optimizer, rollout: dict[str, to
                 clipfracs.append(((ratio - 1.0).abs() > config.clip_coef).float().mean())
             mb_advantages = rollout["advantages"][mb]
             if config.norm_adv:
-                mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
-            pg_loss = torch.max(-mb_advantages * ratio,
-                                -mb_advantages * torch.clamp(ratio, 1 - config.clip_coef, 1 + config.clip_coef)).mean()  # fmt: skip
+                mb_advantages = (mb_advantages - mb_advantages.mean()) / (
+                    mb_advantages.std() + 1e-8
+                )
+            pg_loss = torch.max(
+                -mb_advantages * ratio,
+                -mb_advantages * torch.clamp(ratio, 1 - config.clip_coef, 1 + config.clip_coef),
+            ).mean()
             newvalue = newvalue.view(-1)
             mb_returns, mb_values = rollout["returns"][mb], rollout["values"][mb]
             if config.clip_vloss:
                 v_loss_unclipped = (newvalue - mb_returns) ** 2
-                v_clipped = mb_values + torch.clamp(newvalue - mb_values, -config.clip_coef, config.clip_coef)
+                v_clipped = mb_values + torch.clamp(
+                    newvalue - mb_values, -config.clip_coef, config.clip_coef
+                )
                 v_loss = 0.5 * torch.max(v_loss_unclipped, (v_clipped - mb_returns) ** 2).mean()
             else:
                 v_loss = 0.5 * ((newvalue - mb_returns) ** 2).mean()
@@ -187,11 +222,22 @@ def update(agent: Agent, optimizer: torch.optim.Optimizer, rollout: dict[str, to
             optimizer.step()
         if config.target_kl and approx_kl > config.target_kl:  # once per epoch, as CleanRL
             break
-    return {"value_loss": v_loss.detach(), "approx_kl": approx_kl, "clipfrac": torch.stack(clipfracs).mean()}
+    return {
+        "value_loss": v_loss.detach(),
+        "approx_kl": approx_kl,
+        "clipfrac": torch.stack(clipfracs).mean(),
+    }
 
 
-def advantages_and_returns(rewards: np.ndarray, values: np.ndarray, dones: np.ndarray, next_value: float,
-                           next_done: float, gamma: float, gae_lambda: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def advantages_and_returns(
+    rewards: np.ndarray,
+    values: np.ndarray,
+    dones: np.ndarray,
+    next_value: float,
+    next_done: float,
+    gamma: float,
+    gae_lambda: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """GAE(lambda) over one rollout, as CleanRL computes it (in float32); ``dones[t]`` is 1 when
     the step t observation began a new episode."""
     f32 = np.float32
@@ -208,8 +254,12 @@ def advantages_and_returns(rewards: np.ndarray, values: np.ndarray, dones: np.nd
     return advantages, advantages + values
 
 
-def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: bool = False,
-          teacher: Callable[[np.ndarray], np.ndarray] | None = None) -> Path:
+def train(
+    config: PPOConfig,
+    dataset: SnapshotDataset | None = None,
+    resume: bool = False,
+    teacher: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> Path:
     """Train, writing the run's files to ``config.out``; returns the path of the final model."""
     torch_utils.set_up_torch(config)
     device = torch.device(config.device)
@@ -228,7 +278,9 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
     batch_size = config.num_steps
     num_iterations = config.total_timesteps // batch_size
     if num_iterations < 1:
-        raise ValueError(f"total_timesteps ({config.total_timesteps}) is less than one rollout ({batch_size})")
+        raise ValueError(
+            f"total_timesteps ({config.total_timesteps}) is less than one rollout ({batch_size})"
+        )
 
     agent = Agent(obs_dim, act_dim).to(device)
     optimizer = torch_utils.adam(agent.parameters(), config.learning_rate, eps=1e-5)
@@ -248,18 +300,30 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
         return normalize_obs(raw_obs, obs_rms)
 
     def model(step: int) -> dict:  # the model file's contents: the normalisation goes with it
-        return {**checkpoint.model_header("ppo", config, obs_dim, act_dim, low, high, step),
-                "agent": agent.state_dict(), "obs_rms": obs_rms.state_dict(), "return_rms": return_rms.state_dict()}
+        return {
+            **checkpoint.model_header("ppo", config, obs_dim, act_dim, low, high, step),
+            "agent": agent.state_dict(),
+            "obs_rms": obs_rms.state_dict(),
+            "return_rms": return_rms.state_dict(),
+        }
 
     modules = {"agent": agent, "optimizer": optimizer}
     next_done = 0.0  # 1.0 when the rollout's last step ended an episode
 
     def ppo_state() -> dict[str, Any]:  # what PPO adds to a checkpoint: read when it is saved
-        return {"obs_rms": obs_rms.state_dict(), "return_rms": return_rms.state_dict(),
-                "discounted_return": float(discounted_return), "next_done": float(next_done)}  # fmt: skip
+        return {
+            "obs_rms": obs_rms.state_dict(),
+            "return_rms": return_rms.state_dict(),
+            "discounted_return": float(discounted_return),
+            "next_done": float(next_done),
+        }
 
-    checkpointer = checkpoint.Checkpointer(files.dir.checkpoint, modules, np_rng, minibatch_generator, extra=ppo_state)
-    start, wall_before, raw_obs, extra = run_files.start_run(files, checkpointer, env, config.seed, resume)
+    checkpointer = checkpoint.Checkpointer(
+        files.dir.checkpoint, modules, np_rng, minibatch_generator, extra=ppo_state
+    )
+    start, wall_before, raw_obs, extra = run_files.start_run(
+        files, checkpointer, env, config.seed, resume
+    )
     if extra is not None:
         obs_rms.load_state_dict(extra["obs_rms"])
         return_rms.load_state_dict(extra["return_rms"])
@@ -267,13 +331,23 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
         next_obs = normalize_obs(raw_obs, obs_rms)  # the checkpoint was taken after observing it
     else:
         next_obs = observe(raw_obs)
-    progress = run_files.Progress(num_iterations * batch_size, start, f"ppo {config.method} {config.env_id}", config.progress)
+    progress = run_files.Progress(
+        num_iterations * batch_size, start, f"ppo {config.method} {config.env_id}", config.progress
+    )
     evaluations = evaluation.Evaluations(files, config, act, env, progress, model)
     clock = run_files.now() - wall_before
 
-    rollout = {name: np.zeros((config.num_steps, *shape), np.float32) for name, shape in
-               (("obs", (obs_dim,)), ("actions", (act_dim,)), ("logprobs", ()), ("rewards", ()),
-                ("dones", ()), ("values", ()))}  # fmt: skip
+    rollout = {
+        name: np.zeros((config.num_steps, *shape), np.float32)
+        for name, shape in (
+            ("obs", (obs_dim,)),
+            ("actions", (act_dim,)),
+            ("logprobs", ()),
+            ("rewards", ()),
+            ("dones", ()),
+            ("values", ()),
+        )
+    }
     global_step = start
     last_checkpoint = start
     for iteration in range(start // batch_size + 1, num_iterations + 1):
@@ -281,14 +355,20 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
             checkpointer.save(global_step, run_files.now() - clock, env, raw_obs)
             last_checkpoint = global_step
         if config.anneal_lr:
-            optimizer.param_groups[0]["lr"] = (1.0 - (iteration - 1.0) / num_iterations) * config.learning_rate
+            optimizer.param_groups[0]["lr"] = (
+                1.0 - (iteration - 1.0) / num_iterations
+            ) * config.learning_rate
 
         for step in range(config.num_steps):
             evaluations(global_step, run_files.now() - clock)
             global_step += 1
             action, logprob, value = policy_step(next_obs)
             rollout["obs"][step], rollout["dones"][step] = next_obs, next_done
-            rollout["actions"][step], rollout["logprobs"][step], rollout["values"][step] = action, logprob, value
+            rollout["actions"][step], rollout["logprobs"][step], rollout["values"][step] = (
+                action,
+                logprob,
+                value,
+            )
 
             raw_obs, reward, terminated, truncated, info = env.step(np.clip(action, low, high))
             files.log_episode(info, global_step)
@@ -305,18 +385,40 @@ def train(config: PPOConfig, dataset: SnapshotDataset | None = None, resume: boo
             else:
                 next_obs, next_done = final_obs, 0.0
 
-        advantages, returns = advantages_and_returns(rollout["rewards"], rollout["values"], rollout["dones"],
-                                                     value_of(next_obs), next_done, config.gamma, config.gae_lambda)
-        batch = {name: torch.from_numpy(rollout[name]).to(device) for name in ("obs", "actions", "logprobs", "values")}
-        batch["advantages"], batch["returns"] = torch.from_numpy(advantages).to(device), torch.from_numpy(returns).to(device)
+        advantages, returns = advantages_and_returns(
+            rollout["rewards"],
+            rollout["values"],
+            rollout["dones"],
+            value_of(next_obs),
+            next_done,
+            config.gamma,
+            config.gae_lambda,
+        )
+        batch = {
+            name: torch.from_numpy(rollout[name]).to(device)
+            for name in ("obs", "actions", "logprobs", "values")
+        }
+        batch["advantages"], batch["returns"] = (
+            torch.from_numpy(advantages).to(device),
+            torch.from_numpy(returns).to(device),
+        )
         stats = update(agent, optimizer, batch, config, minibatch_generator)
         files.scalar("losses/value_loss", stats["value_loss"].item(), global_step)
         files.scalar("losses/approx_kl", stats["approx_kl"].item(), global_step)
         files.scalar("losses/clipfrac", stats["clipfrac"].item(), global_step)
         progress.steps_done(global_step, files, every=batch_size)
 
-    return run_files.finish_run(files, evaluations, checkpointer, progress, env, global_step, run_files.now() - clock,
-                             raw_obs, model(global_step))
+    return run_files.finish_run(
+        files,
+        evaluations,
+        checkpointer,
+        progress,
+        env,
+        global_step,
+        run_files.now() - clock,
+        raw_obs,
+        model(global_step),
+    )
 
 
 def main(argv: list[str] | None = None) -> None:

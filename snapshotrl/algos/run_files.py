@@ -50,9 +50,15 @@ def git_commit() -> str:
         return ""
     git = ["git", "-C", str(source)]
     try:
-        commit = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True)
-        dirty = subprocess.run([*git, "status", "--porcelain", "--untracked-files=no", "--", "snapshotrl"],
-                               capture_output=True, text=True, timeout=10)  # fmt: skip
+        commit = subprocess.run(
+            [*git, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
+        )
+        dirty = subprocess.run(
+            [*git, "status", "--porcelain", "--untracked-files=no", "--", "snapshotrl"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
     except (OSError, subprocess.SubprocessError):
         return ""
     return commit.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
@@ -66,8 +72,10 @@ class RunFiles:
         self.dir = RunDir(out)
         self.total_timesteps = int(config.total_timesteps)
         if self.dir.exists() and not resume:
-            raise FileExistsError(f"{self.dir.root} already holds a run; pass --resume to continue it "
-                                  "or choose another --out")  # fmt: skip
+            raise FileExistsError(
+                f"{self.dir.root} already holds a run; pass --resume to continue it "
+                "or choose another --out"
+            )
         self._lock = self.dir.lock()
         wanted = record(config, algorithm)
         previous = self.dir.read_config() if resume else None
@@ -86,8 +94,9 @@ class RunFiles:
             return
         self.writer = SummaryWriter(str(self.dir.tensorboard), purge_step=start if start else None)
 
-    def log_evaluation(self, step: int, returns: np.ndarray, lengths: np.ndarray, wall_time: float,
-                       in_phase: bool) -> None:  # fmt: skip
+    def log_evaluation(
+        self, step: int, returns: np.ndarray, lengths: np.ndarray, wall_time: float, in_phase: bool
+    ) -> None:
         self.dir.append_evaluation(step, returns, lengths, wall_time, in_phase)
         self.scalar("eval/return_mean", float(returns.mean()), step)
 
@@ -120,7 +129,9 @@ class Progress:
             try:
                 from tqdm.auto import tqdm
 
-                self.bar = tqdm(total=total, initial=initial, desc=label, unit="step", smoothing=0.05)
+                self.bar = tqdm(
+                    total=total, initial=initial, desc=label, unit="step", smoothing=0.05
+                )
             except ImportError:
                 pass
         self.last_eval = float("nan")
@@ -159,8 +170,17 @@ def start_run(files: RunFiles, checkpointer: Checkpointer, env: gym.Env, seed: i
     return 0, 0.0, obs, None
 
 
-def finish_run(files: RunFiles, evaluations: Any, checkpointer: Checkpointer, progress: Progress, env: gym.Env,
-               step: int, wall_time: float, obs: np.ndarray, model: dict[str, Any]) -> Path:  # fmt: skip
+def finish_run(
+    files: RunFiles,
+    evaluations: Any,
+    checkpointer: Checkpointer,
+    progress: Progress,
+    env: gym.Env,
+    step: int,
+    wall_time: float,
+    obs: np.ndarray,
+    model: dict[str, Any],
+) -> Path:
     """The last evaluation and checkpoint, the model file; everything closed. Returns the model's path."""
     evaluations(step, wall_time, final=True)
     checkpointer.save(step, wall_time, env, obs)

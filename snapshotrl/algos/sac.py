@@ -11,8 +11,9 @@ exact resume; the method only changes how the training env is built.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -28,7 +29,6 @@ from snapshotrl.dataset import SnapshotDataset
 
 LOG_STD_MAX = 2
 LOG_STD_MIN = -5
-
 
 
 class SoftQNetwork(nn.Module):
@@ -60,7 +60,9 @@ class Actor(nn.Module):
         x = F.relu(self.fc2(x))
         mean = self.fc_mean(x)
         log_std = torch.tanh(self.fc_logstd(x))
-        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (log_std + 1)  # from SpinUp / Denis Yarats
+        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (
+            log_std + 1
+        )  # from SpinUp / Denis Yarats
         return mean, log_std
 
     def get_action(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -78,14 +80,18 @@ class Actor(nn.Module):
         mean = torch.tanh(mean) * self.action_scale + self.action_bias
         return action, log_prob, mean
 
-    def numpy_forward(self) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]:
+    def numpy_forward(
+        self,
+    ) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]:
         """(deterministic action, sampled action) for one observation, computed by numpy on
         views of the weights (CPU only); the sample's noise comes from torch's generator, as in
         ``get_action``. For one observation torch's per-call overhead is several times the
         arithmetic. The views stay current: optimizers and ``load_state_dict`` work in place.
         """
         (w1, b1), (w2, b2), (w_mean, b_mean), (w_std, b_std) = (
-            torch_utils.numpy_layer(layer) for layer in (self.fc1, self.fc2, self.fc_mean, self.fc_logstd))
+            torch_utils.numpy_layer(layer)
+            for layer in (self.fc1, self.fc2, self.fc_mean, self.fc_logstd)
+        )
         scale, bias = self.action_scale.numpy(), self.action_bias.numpy()
 
         def features(obs: np.ndarray) -> np.ndarray:
@@ -105,13 +111,21 @@ class Actor(nn.Module):
         return deterministic, sample
 
 
-def update_critics(actor: Actor, critics: CriticEnsemble, critics_target: CriticEnsemble,
-                   optimizer: torch.optim.Optimizer, batch: dict[str, torch.Tensor], alpha: torch.Tensor,
-                   gamma: float) -> torch.Tensor:  # fmt: skip
+def update_critics(
+    actor: Actor,
+    critics: CriticEnsemble,
+    critics_target: CriticEnsemble,
+    optimizer: torch.optim.Optimizer,
+    batch: dict[str, torch.Tensor],
+    alpha: torch.Tensor,
+    gamma: float,
+) -> torch.Tensor:
     """One soft Q step on ``batch``: the target is the smaller target critic minus alpha log pi."""
     with torch.no_grad():
         next_actions, next_log_pi, _ = actor.get_action(batch["next_obs"])
-        min_qf_next = critics_target(batch["next_obs"], next_actions).min(0).values - alpha * next_log_pi.view(-1)
+        min_qf_next = critics_target(batch["next_obs"], next_actions).min(
+            0
+        ).values - alpha * next_log_pi.view(-1)
         next_q = batch["rewards"] + (1 - batch["terminated"]) * gamma * min_qf_next
     qf_a = critics(batch["obs"], batch["actions"])  # (2, batch): both critics at once
     qf_loss = (qf_a - next_q).square().mean(1).sum()  # = mse(qf1) + mse(qf2)
@@ -121,8 +135,13 @@ def update_critics(actor: Actor, critics: CriticEnsemble, critics_target: Critic
     return qf_loss.detach()
 
 
-def update_actor(actor: Actor, critics: CriticEnsemble, optimizer: torch.optim.Optimizer,
-                 batch: dict[str, torch.Tensor], alpha: torch.Tensor) -> torch.Tensor:  # fmt: skip
+def update_actor(
+    actor: Actor,
+    critics: CriticEnsemble,
+    optimizer: torch.optim.Optimizer,
+    batch: dict[str, torch.Tensor],
+    alpha: torch.Tensor,
+) -> torch.Tensor:
     """One policy step through the smaller critic (its weights untouched)."""
     pi, log_pi, _ = actor.get_action(batch["obs"])
     min_qf_pi = critics(batch["obs"], pi, frozen=True).min(0).values
@@ -133,8 +152,13 @@ def update_actor(actor: Actor, critics: CriticEnsemble, optimizer: torch.optim.O
     return actor_loss.detach()
 
 
-def update_alpha(actor: Actor, log_alpha: torch.Tensor, optimizer: torch.optim.Optimizer, obs: torch.Tensor,
-                 target_entropy: float) -> torch.Tensor:  # fmt: skip
+def update_alpha(
+    actor: Actor,
+    log_alpha: torch.Tensor,
+    optimizer: torch.optim.Optimizer,
+    obs: torch.Tensor,
+    target_entropy: float,
+) -> torch.Tensor:
     """One step of automatic entropy tuning, on a fresh sample of the just-updated policy (as
     CleanRL does); returns the new alpha, as a tensor (reading it out would sync)."""
     with torch.no_grad():
@@ -146,8 +170,12 @@ def update_alpha(actor: Actor, log_alpha: torch.Tensor, optimizer: torch.optim.O
     return log_alpha.exp().detach()
 
 
-def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: bool = False,
-          teacher: Callable[[np.ndarray], np.ndarray] | None = None) -> Path:
+def train(
+    config: SACConfig,
+    dataset: SnapshotDataset | None = None,
+    resume: bool = False,
+    teacher: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> Path:
     """Train, writing the run's files to ``config.out``; returns the path of the final model."""
     torch_utils.set_up_torch(config)
     device = torch.device(config.device)
@@ -166,18 +194,28 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
     # the two critics then train stacked as one ensemble (the same arithmetic, fewer calls).
     actor = Actor(obs_dim, act_dim, low, high).to(device)
     qf1, qf2 = SoftQNetwork(obs_dim, act_dim), SoftQNetwork(obs_dim, act_dim)
-    critics, critics_target = CriticEnsemble([qf1, qf2]).to(device), CriticEnsemble([qf1, qf2]).to(device)
+    critics, critics_target = (
+        CriticEnsemble([qf1, qf2]).to(device),
+        CriticEnsemble([qf1, qf2]).to(device),
+    )
     q_optimizer = torch_utils.adam(critics.parameters(), config.q_lr)
     actor_optimizer = torch_utils.adam(actor.parameters(), config.policy_lr)
-    modules: dict[str, Any] = {"actor": actor, "critics": critics, "critics_target": critics_target,
-                               "q_optimizer": q_optimizer, "actor_optimizer": actor_optimizer}  # fmt: skip
+    modules: dict[str, Any] = {
+        "actor": actor,
+        "critics": critics,
+        "critics_target": critics_target,
+        "q_optimizer": q_optimizer,
+        "actor_optimizer": actor_optimizer,
+    }
 
     # Automatic entropy tuning
     target_entropy = -float(act_dim)
     log_alpha = torch.zeros(1, requires_grad=True, device=device)
     a_optimizer = torch.optim.Adam([log_alpha], lr=config.q_lr)
     # alpha stays a tensor: reading it out with .item() on every update would sync each step
-    alpha = log_alpha.exp().detach() if config.autotune else torch.tensor(config.alpha, device=device)
+    alpha = (
+        log_alpha.exp().detach() if config.autotune else torch.tensor(config.alpha, device=device)
+    )
     if config.autotune:
         modules["a_optimizer"] = a_optimizer
 
@@ -186,28 +224,54 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
 
     def act(obs: np.ndarray) -> np.ndarray:  # the deterministic action, for evaluation
         with torch.no_grad():
-            return actor.get_action(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])[2][0].cpu().numpy()
+            return (
+                actor.get_action(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])[2][
+                    0
+                ]
+                .cpu()
+                .numpy()
+            )
 
     def explore(obs: np.ndarray) -> np.ndarray:  # a sampled action, for acting
         with torch.no_grad():
-            return actor.get_action(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])[0][0].cpu().numpy()
+            return (
+                actor.get_action(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])[0][
+                    0
+                ]
+                .cpu()
+                .numpy()
+            )
 
     if device.type == "cpu":  # the same actions without torch's per-call overhead
         act, explore = actor.numpy_forward()
 
     def model(step: int) -> dict:  # the model file's contents
-        return {**checkpoint.model_header("sac", config, obs_dim, act_dim, low, high, step),
-                "actor": actor.state_dict(), "qf1": critics.member_state_dict(0), "qf2": critics.member_state_dict(1)}
+        return {
+            **checkpoint.model_header("sac", config, obs_dim, act_dim, low, high, step),
+            "actor": actor.state_dict(),
+            "qf1": critics.member_state_dict(0),
+            "qf2": critics.member_state_dict(1),
+        }
 
-    checkpointer = checkpoint.Checkpointer(files.dir.checkpoint, modules, np_rng, sample_generator, buffer,
-                                       extra=lambda: {"log_alpha": log_alpha.detach().cpu()})  # fmt: skip
-    start, wall_before, obs, extra = run_files.start_run(files, checkpointer, env, config.seed, resume)
+    checkpointer = checkpoint.Checkpointer(
+        files.dir.checkpoint,
+        modules,
+        np_rng,
+        sample_generator,
+        buffer,
+        extra=lambda: {"log_alpha": log_alpha.detach().cpu()},
+    )
+    start, wall_before, obs, extra = run_files.start_run(
+        files, checkpointer, env, config.seed, resume
+    )
     if extra is not None:
         with torch.no_grad():
             log_alpha.copy_(extra["log_alpha"])
         if config.autotune:
             alpha = log_alpha.exp().detach()
-    progress = run_files.Progress(config.total_timesteps, start, f"sac {config.method} {config.env_id}", config.progress)
+    progress = run_files.Progress(
+        config.total_timesteps, start, f"sac {config.method} {config.env_id}", config.progress
+    )
     evaluations = evaluation.Evaluations(files, config, act, env, progress, model)
     clock = run_files.now() - wall_before  # now() - clock: the run's wall time, across resumes
     for global_step in range(start, config.total_timesteps):
@@ -229,12 +293,16 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
 
         if global_step >= config.learning_starts:
             batch = buffer.sample(config.batch_size, sample_generator)
-            qf_loss = update_critics(actor, critics, critics_target, q_optimizer, batch, alpha, config.gamma)
+            qf_loss = update_critics(
+                actor, critics, critics_target, q_optimizer, batch, alpha, config.gamma
+            )
             if global_step % config.policy_frequency == 0:  # TD3 delayed update
                 for _ in range(config.policy_frequency):  # compensate for the delay
                     update_actor(actor, critics, actor_optimizer, batch, alpha)
                     if config.autotune:
-                        alpha = update_alpha(actor, log_alpha, a_optimizer, batch["obs"], target_entropy)
+                        alpha = update_alpha(
+                            actor, log_alpha, a_optimizer, batch["obs"], target_entropy
+                        )
             if global_step % config.target_network_frequency == 0:
                 torch_utils.polyak_update([(critics, critics_target)], config.tau)
             if global_step % 1000 == 0:
@@ -243,8 +311,17 @@ def train(config: SACConfig, dataset: SnapshotDataset | None = None, resume: boo
         progress.steps_done(global_step + 1, files)
 
     total = config.total_timesteps
-    return run_files.finish_run(files, evaluations, checkpointer, progress, env, total, run_files.now() - clock, obs,
-                             model(total))
+    return run_files.finish_run(
+        files,
+        evaluations,
+        checkpointer,
+        progress,
+        env,
+        total,
+        run_files.now() - clock,
+        obs,
+        model(total),
+    )
 
 
 def main(argv: list[str] | None = None) -> None:

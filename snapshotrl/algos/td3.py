@@ -12,8 +12,8 @@ ablations change only how the training env is built (`envs.make_train_env`), nev
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -26,7 +26,6 @@ from snapshotrl.algos.buffer import ReplayBuffer
 from snapshotrl.algos.config import TD3Config
 from snapshotrl.algos.ensemble import CriticEnsemble
 from snapshotrl.dataset import SnapshotDataset
-
 
 
 class QNetwork(nn.Module):
@@ -72,7 +71,9 @@ class Actor(nn.Module):
         arithmetic. The views stay current: optimizers and ``load_state_dict`` write the
         weights in place.
         """
-        (w1, b1), (w2, b2), (w3, b3) = (torch_utils.numpy_layer(layer) for layer in (self.fc1, self.fc2, self.fc_mu))
+        (w1, b1), (w2, b2), (w3, b3) = (
+            torch_utils.numpy_layer(layer) for layer in (self.fc1, self.fc2, self.fc_mu)
+        )
         scale, bias = self.action_scale.numpy(), self.action_bias.numpy()
 
         def forward(obs: np.ndarray) -> np.ndarray:
@@ -83,14 +84,22 @@ class Actor(nn.Module):
         return forward
 
 
-def update_critics(critics: CriticEnsemble, critics_target: CriticEnsemble, actor_target: Actor,
-                   optimizer: torch.optim.Optimizer, batch: dict[str, torch.Tensor], config: TD3Config) -> torch.Tensor:  # fmt: skip
+def update_critics(
+    critics: CriticEnsemble,
+    critics_target: CriticEnsemble,
+    actor_target: Actor,
+    optimizer: torch.optim.Optimizer,
+    batch: dict[str, torch.Tensor],
+    config: TD3Config,
+) -> torch.Tensor:
     """One TD3 critic step on ``batch``: clipped double-Q target with target policy smoothing."""
     with torch.no_grad():
         clipped_noise = (torch.randn_like(batch["actions"]) * config.policy_noise).clamp(
             -config.noise_clip, config.noise_clip
         ) * actor_target.action_scale
-        next_actions = (actor_target(batch["next_obs"]) + clipped_noise).clamp(actor_target.low, actor_target.high)
+        next_actions = (actor_target(batch["next_obs"]) + clipped_noise).clamp(
+            actor_target.low, actor_target.high
+        )
         min_qf_next = critics_target(batch["next_obs"], next_actions).min(0).values
         next_q = batch["rewards"] + (1 - batch["terminated"]) * config.gamma * min_qf_next
     qf_a = critics(batch["obs"], batch["actions"])  # (2, batch): both critics at once
@@ -101,8 +110,12 @@ def update_critics(critics: CriticEnsemble, critics_target: CriticEnsemble, acto
     return qf_loss.detach()
 
 
-def update_actor(actor: Actor, critics: CriticEnsemble, optimizer: torch.optim.Optimizer,
-                 batch: dict[str, torch.Tensor]) -> torch.Tensor:  # fmt: skip
+def update_actor(
+    actor: Actor,
+    critics: CriticEnsemble,
+    optimizer: torch.optim.Optimizer,
+    batch: dict[str, torch.Tensor],
+) -> torch.Tensor:
     """One deterministic policy gradient step through the first critic (its weights untouched)."""
     actor_loss = -critics(batch["obs"], actor(batch["obs"]), members=1, frozen=True).mean()
     optimizer.zero_grad()
@@ -111,8 +124,12 @@ def update_actor(actor: Actor, critics: CriticEnsemble, optimizer: torch.optim.O
     return actor_loss.detach()
 
 
-def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: bool = False,
-          teacher: Callable[[np.ndarray], np.ndarray] | None = None) -> Path:
+def train(
+    config: TD3Config,
+    dataset: SnapshotDataset | None = None,
+    resume: bool = False,
+    teacher: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> Path:
     """Train, writing the run's files to ``config.out``; returns the path of the final model."""
     torch_utils.set_up_torch(config)
     device = torch.device(config.device)
@@ -134,8 +151,9 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
     actor_target = Actor(obs_dim, act_dim, low, high)
     init_steps, trained_from = 0, ""
     if config.init_from:
-        init_steps, trained_from = checkpoint.load_initial_networks(config.init_from, "td3", config,
-                                                                {"actor": actor, "qf1": qf1, "qf2": qf2})
+        init_steps, trained_from = checkpoint.load_initial_networks(
+            config.init_from, "td3", config, {"actor": actor, "qf1": qf1, "qf2": qf2}
+        )
     actor_target.load_state_dict(actor.state_dict())
     actor, actor_target = actor.to(device), actor_target.to(device)
     critics = CriticEnsemble([qf1, qf2]).to(device)
@@ -148,20 +166,40 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
 
     def act(obs: np.ndarray) -> np.ndarray:  # the deterministic action, for acting and evaluation
         with torch.no_grad():
-            return actor(torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0))[0].cpu().numpy()
+            return (
+                actor(torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0))[0]
+                .cpu()
+                .numpy()
+            )
 
     if device.type == "cpu":
         act = actor.numpy_forward()  # the same action without torch's per-call overhead
 
     def model(step: int) -> dict:  # the model file's contents, critics in CleanRL's layout
-        return {**checkpoint.model_header("td3", config, obs_dim, act_dim, low, high, init_steps + step, trained_from),
-                "actor": actor.state_dict(), "qf1": critics.member_state_dict(0), "qf2": critics.member_state_dict(1)}
+        return {
+            **checkpoint.model_header(
+                "td3", config, obs_dim, act_dim, low, high, init_steps + step, trained_from
+            ),
+            "actor": actor.state_dict(),
+            "qf1": critics.member_state_dict(0),
+            "qf2": critics.member_state_dict(1),
+        }
 
-    modules = {"actor": actor, "critics": critics, "actor_target": actor_target, "critics_target": critics_target,
-               "q_optimizer": q_optimizer, "actor_optimizer": actor_optimizer}  # fmt: skip
-    checkpointer = checkpoint.Checkpointer(files.dir.checkpoint, modules, np_rng, sample_generator, buffer)
+    modules = {
+        "actor": actor,
+        "critics": critics,
+        "actor_target": actor_target,
+        "critics_target": critics_target,
+        "q_optimizer": q_optimizer,
+        "actor_optimizer": actor_optimizer,
+    }
+    checkpointer = checkpoint.Checkpointer(
+        files.dir.checkpoint, modules, np_rng, sample_generator, buffer
+    )
     start, wall_before, obs, _ = run_files.start_run(files, checkpointer, env, config.seed, resume)
-    progress = run_files.Progress(config.total_timesteps, start, f"td3 {config.method} {config.env_id}", config.progress)
+    progress = run_files.Progress(
+        config.total_timesteps, start, f"td3 {config.method} {config.env_id}", config.progress
+    )
     evaluations = evaluation.Evaluations(files, config, act, env, progress, model)
     clock = run_files.now() - wall_before  # now() - clock: the run's wall time, across resumes
     for global_step in range(start, config.total_timesteps):
@@ -173,7 +211,9 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
             action = np_rng.uniform(low, high).astype(np.float32)
         else:
             action = act(obs)
-            action = np.clip(action + np_rng.normal(0.0, action_scale * config.exploration_noise), low, high)
+            action = np.clip(
+                action + np_rng.normal(0.0, action_scale * config.exploration_noise), low, high
+            )
         next_obs, reward, terminated, truncated, info = env.step(action)
         files.log_episode(info, global_step)
         # Bootstrap through truncation: only a real termination stops the target.
@@ -184,10 +224,14 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
 
         if global_step >= config.learning_starts:
             batch = buffer.sample(config.batch_size, sample_generator)
-            qf_loss = update_critics(critics, critics_target, actor_target, q_optimizer, batch, config)
+            qf_loss = update_critics(
+                critics, critics_target, actor_target, q_optimizer, batch, config
+            )
             if global_step % config.policy_frequency == 0:
                 actor_loss = update_actor(actor, critics, actor_optimizer, batch)
-                torch_utils.polyak_update([(actor, actor_target), (critics, critics_target)], config.tau)
+                torch_utils.polyak_update(
+                    [(actor, actor_target), (critics, critics_target)], config.tau
+                )
                 if global_step % 1000 < config.policy_frequency:  # .item() syncs: rarely
                     files.scalar("losses/actor_loss", actor_loss.item(), global_step)
             if global_step % 1000 == 0:
@@ -195,8 +239,17 @@ def train(config: TD3Config, dataset: SnapshotDataset | None = None, resume: boo
         progress.steps_done(global_step + 1, files)
 
     total = config.total_timesteps
-    return run_files.finish_run(files, evaluations, checkpointer, progress, env, total, run_files.now() - clock, obs,
-                             model(total))
+    return run_files.finish_run(
+        files,
+        evaluations,
+        checkpointer,
+        progress,
+        env,
+        total,
+        run_files.now() - clock,
+        obs,
+        model(total),
+    )
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -208,4 +261,3 @@ def main(argv: list[str] | None = None) -> None:
 
 if __name__ == "__main__":
     main()
-

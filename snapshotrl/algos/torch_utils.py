@@ -13,9 +13,13 @@ from .config import RunConfig
 
 def set_up_torch(config: Any) -> None:
     """Threads and matrix-product precision for this run (both are process-wide in torch)."""
-    choices = {f.name: f for f in dataclasses.fields(RunConfig)}["matmul_precision"].metadata["choices"]
+    choices = {f.name: f for f in dataclasses.fields(RunConfig)}["matmul_precision"].metadata[
+        "choices"
+    ]
     if config.matmul_precision not in choices:
-        raise ValueError(f"matmul_precision must be one of {', '.join(choices)}, not {config.matmul_precision!r}")
+        raise ValueError(
+            f"matmul_precision must be one of {', '.join(choices)}, not {config.matmul_precision!r}"
+        )
     if config.threads:
         torch.set_num_threads(config.threads)
     torch.set_float32_matmul_precision(config.matmul_precision)

@@ -26,43 +26,114 @@ sweep`` write them) and writes ``report/report.md`` with its tables and PNG figu
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from ..errors import MissingDependencyError
-from .figures import draw_figures
-from .markdown import _versions_section, algo_section, header_section
-from .scores import Run, Variant, build_scores, find_runs, normalise, reference_scores
-from .stats import bootstrap_ratio, final_score, interval_estimates, iqm, probability_of_improvement, sample_efficiency_ratio, smooth, steps_to_reach
 
 # Also here for the code and tests that import them from snapshotrl.report, as from the module it was.
-from .figures import PAPER_NAMES, legend_panels, paper_curves, plot_ablation, plot_aggregate, plot_curves, plot_env_curves, plot_parameter, read_curve  # noqa: F401
-from .markdown import _fmt, _paper_comparison, _ratio_text  # noqa: F401
-from .scores import HEADLINE, RANDOM_EPISODES, Scores, _variant_order, measure_random_return, teacher_return  # noqa: F401
-from .stats import FINAL_FRACTION, MIN_SEEDS_FOR_A_VERDICT, SMOOTH  # noqa: F401
+from .figures import (
+    PAPER_NAMES,
+    draw_figures,
+    legend_panels,
+    paper_curves,
+    plot_ablation,
+    plot_aggregate,
+    plot_curves,
+    plot_env_curves,
+    plot_parameter,
+    read_curve,
+)  # noqa: F401
+from .markdown import (  # noqa: F401
+    _fmt,
+    _paper_comparison,
+    _ratio_text,
+    _versions_section,
+    algo_section,
+    header_section,
+)
+from .scores import (
+    HEADLINE,
+    RANDOM_EPISODES,
+    Run,
+    Scores,
+    Variant,
+    _variant_order,
+    build_scores,
+    find_runs,
+    measure_random_return,
+    normalise,
+    reference_scores,
+    teacher_return,
+)  # noqa: F401
+from .stats import (  # noqa: F401
+    FINAL_FRACTION,
+    MIN_SEEDS_FOR_A_VERDICT,
+    SMOOTH,
+    bootstrap_ratio,
+    final_score,
+    interval_estimates,
+    iqm,
+    probability_of_improvement,
+    sample_efficiency_ratio,
+    smooth,
+    steps_to_reach,
+)
 
-__all__ = ["Run", "Variant", "find_runs", "reference_scores", "normalise", "iqm", "final_score", "smooth",
-           "interval_estimates", "probability_of_improvement", "sample_efficiency_ratio", "steps_to_reach",
-           "bootstrap_ratio", "write_report"]
+__all__ = [
+    "Run",
+    "Variant",
+    "find_runs",
+    "reference_scores",
+    "normalise",
+    "iqm",
+    "final_score",
+    "smooth",
+    "interval_estimates",
+    "probability_of_improvement",
+    "sample_efficiency_ratio",
+    "steps_to_reach",
+    "bootstrap_ratio",
+    "write_report",
+]
 
 
-def write_report(roots: Sequence[str | Path], out: str | Path, *, baseline: str = "baseline", reps: int = 2000,
-                 paper: bool = True, references_path: str | Path | None = None, command: str = "") -> Path:  # fmt: skip
+def write_report(
+    roots: Sequence[str | Path],
+    out: str | Path,
+    *,
+    baseline: str = "baseline",
+    reps: int = 2000,
+    paper: bool = True,
+    references_path: str | Path | None = None,
+    command: str = "",
+) -> Path:
     """Read the runs under ``roots``, write ``out/report.md`` and its figures; returns its path."""
     try:
         import matplotlib  # noqa: F401
         import rliable  # noqa: F401
     except ImportError:
-        raise MissingDependencyError("snapshotrl report needs rliable and matplotlib: pip install 'snapshotrl[experiments]'") from None
+        raise MissingDependencyError(
+            "snapshotrl report needs rliable and matplotlib: pip install 'snapshotrl[experiments]'"
+        ) from None
     out = Path(out)
     runs = find_runs(roots)
     if not runs:
-        raise ValueError(f"no runs (config.json + evaluations.csv) under {', '.join(map(str, roots))}")
+        raise ValueError(
+            f"no runs (config.json + evaluations.csv) under {', '.join(map(str, roots))}"
+        )
     variants = sorted({r.variant for r in runs})
-    if baseline != "baseline" and baseline not in variants:  # asked for by name: a typo, most likely
-        raise ValueError(f"no {baseline!r} runs to compare with; the variants here: {', '.join(variants)}")
+    if (
+        baseline != "baseline" and baseline not in variants
+    ):  # asked for by name: a typo, most likely
+        raise ValueError(
+            f"no {baseline!r} runs to compare with; the variants here: {', '.join(variants)}"
+        )
     out.mkdir(parents=True, exist_ok=True)
-    references = reference_scores({r.env_id for r in runs}, references_path or out / "reference_scores.json")
+    references = reference_scores(
+        {r.env_id for r in runs}, references_path or out / "reference_scores.json"
+    )
     md = header_section(runs, roots, references, reps=reps, command=command)
     headline: dict[str, Any] = {}
     for algo in sorted({r.algo for r in runs if r.finished}):

@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -21,9 +22,11 @@ from .stats import SMOOTH, final_score, interval_estimates, mean_ci, smooth
 Point = tuple[float, float, float, float, str]  # x, final score (mean, 95% CI low, high), line
 
 # Names of the paper's aggregate curves (paper_aggregate_curves.json) for ours.
-PAPER_NAMES = {"td3": {"baseline": "TD3", "srl": "SnapshotRL+TD3", "s3rl": "S3RL+TD3"},
-               "sac": {"baseline": "SAC", "srl": "SnapshotRL+SAC", "s3rl": "S3RL+SAC"},
-               "ppo": {"baseline": "PPO(fix)", "srl": "SnapshotRL+PPO", "s3rl": "S3RL+PPO"}}  # fmt: skip
+PAPER_NAMES = {
+    "td3": {"baseline": "TD3", "srl": "SnapshotRL+TD3", "s3rl": "S3RL+TD3"},
+    "sac": {"baseline": "SAC", "srl": "SnapshotRL+SAC", "s3rl": "S3RL+SAC"},
+    "ppo": {"baseline": "PPO(fix)", "srl": "SnapshotRL+PPO", "s3rl": "S3RL+PPO"},
+}
 
 
 def paper_curves() -> dict[str, Any]:
@@ -47,7 +50,6 @@ def _colors(variants: Sequence[str]) -> dict[str, Any]:
     fixed = {"baseline": "0.35", "s3rl": cycle[3], "jsrl": cycle[2]}
     others = iter(c for c in cycle if c not in fixed.values())
     return {v: fixed.get(v) or next(others, None) for v in variants}
-
 
 
 def _smoothed(matrix: np.ndarray) -> np.ndarray:
@@ -75,11 +77,15 @@ def legend_panels(labels: Sequence[Sequence[str]]) -> list[int]:
     return [i for i, panel in enumerate(labels) if i == 0 or list(panel) != list(labels[0])]
 
 
-def plot_env_curves(scores: Scores, variants: Sequence[str], references: dict[str, Any], out: Path) -> Path:
+def plot_env_curves(
+    scores: Scores, variants: Sequence[str], references: dict[str, Any], out: Path
+) -> Path:
     """One panel per env: returns (mean over seeds, 95% bootstrap band), the phase shaded."""
     plt = _pyplot()
     envs = sorted({e for v in variants for e in scores.raw.get(v, {})})
-    fig, axes = plt.subplots(1, len(envs), figsize=(max(4.6 * len(envs), 6.4), 3.9), dpi=120, squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(envs), figsize=(max(4.6 * len(envs), 6.4), 3.9), dpi=120, squeeze=False
+    )
     colors, phase, k = _colors(variants), _phase(scores, variants), scores.steps / 1000
     for ax, env in zip(axes[0], envs):
         if phase:
@@ -101,19 +107,26 @@ def plot_env_curves(scores: Scores, variants: Sequence[str], references: dict[st
     labels = [ax.get_legend_handles_labels()[1] for ax in axes[0]]
     for index in legend_panels(labels):
         axes[0][index].legend(loc="upper left", fontsize=7)
-    fig.suptitle(f"{scores.algo.upper()}: learning curves\nmean over seeds, 95% bootstrap CI; running mean "
-                 f"over {SMOOTH} evaluations", fontsize=9)  # fmt: skip
+    fig.suptitle(
+        f"{scores.algo.upper()}: learning curves\nmean over seeds, 95% bootstrap CI; running mean "
+        f"over {SMOOTH} evaluations",
+        fontsize=9,
+    )
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)
     return out
 
 
-def plot_aggregate(scores: Scores, variants: Sequence[str], out: Path, *, reps: int, paper: bool) -> Path:
+def plot_aggregate(
+    scores: Scores, variants: Sequence[str], out: Path, *, reps: int, paper: bool
+) -> Path:
     """Mean and IQM of normalised scores over envs and seeds, with stratified bootstrap CIs."""
     plt = _pyplot()
     envs = scores.envs(*variants)
-    estimates = interval_estimates({v: _smoothed(scores.matrix(v, envs)) for v in variants}, reps=reps)
+    estimates = interval_estimates(
+        {v: _smoothed(scores.matrix(v, envs)) for v in variants}, reps=reps
+    )
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), dpi=120)
     colors, phase, k = _colors(variants), _phase(scores, variants), scores.steps / 1000
     reference = paper_curves() if paper else None
@@ -128,16 +141,25 @@ def plot_aggregate(scores: Scores, variants: Sequence[str], out: Path, *, reps: 
             if reference and label and label in reference.get(scores.algo, {}).get(name, {}):
                 xs = np.array(reference["steps"]) / 1000
                 keep = xs <= k[-1] * 1.05
-                ax.plot(xs[keep], np.array(reference[scores.algo][name][label])[keep], color=colors[variant],
-                        linestyle="--", linewidth=1, label=f"{label}, paper (6 envs)")  # fmt: skip
+                ax.plot(
+                    xs[keep],
+                    np.array(reference[scores.algo][name][label])[keep],
+                    color=colors[variant],
+                    linestyle="--",
+                    linewidth=1,
+                    label=f"{label}, paper (6 envs)",
+                )
         ax.set_title(f"{name} normalised score", fontsize=10)
         ax.set_xlabel("the student's environment steps (thousands)")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("normalised score (0: random, 1: teacher)")
     axes[0].legend(loc="upper left", fontsize=7)
     # The envs go in one title over both panels: in each panel's, three or more run into each other.
-    fig.suptitle(f"{scores.algo.upper()} over {', '.join(envs)}: 95% stratified bootstrap CIs; "
-                 f"running mean over {SMOOTH} evaluations", fontsize=9)  # fmt: skip
+    fig.suptitle(
+        f"{scores.algo.upper()} over {', '.join(envs)}: 95% stratified bootstrap CIs; "
+        f"running mean over {SMOOTH} evaluations",
+        fontsize=9,
+    )
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)
@@ -149,8 +171,12 @@ def plot_ablation(scores: Scores, variants: Sequence[str], out: Path, *, reps: i
     plt = _pyplot()
     envs = scores.envs(*variants)
     curves = interval_estimates({v: _smoothed(scores.matrix(v, envs)) for v in variants}, reps=reps)
-    finals = interval_estimates({v: scores.matrix(v, envs, final=True) for v in variants}, reps=reps)
-    fig, (left, right) = plt.subplots(1, 2, figsize=(10.5, 3.8), dpi=120, gridspec_kw={"width_ratios": [1.6, 1]})
+    finals = interval_estimates(
+        {v: scores.matrix(v, envs, final=True) for v in variants}, reps=reps
+    )
+    fig, (left, right) = plt.subplots(
+        1, 2, figsize=(10.5, 3.8), dpi=120, gridspec_kw={"width_ratios": [1.6, 1]}
+    )
     colors, phase, k = _colors(variants), _phase(scores, variants), scores.steps / 1000
     if phase:
         left.axvspan(0, phase / 1000, color="0.92", label="snapshot phase")
@@ -160,8 +186,13 @@ def plot_ablation(scores: Scores, variants: Sequence[str], out: Path, *, reps: i
         left.fill_between(k, low, high, color=colors[variant], alpha=0.12, linewidth=0)
         f_point, f_low, f_high = (float(np.ravel(x)[0]) for x in finals[variant]["IQM"])
         right.barh(i, f_point, color=colors[variant])
-        right.errorbar(f_point, i, xerr=[[f_point - f_low], [f_high - f_point]], color="k", capsize=3)
-    left.set_title(f"Mean normalised score, {', '.join(envs)} (running mean over {SMOOTH} evaluations)", fontsize=8)
+        right.errorbar(
+            f_point, i, xerr=[[f_point - f_low], [f_high - f_point]], color="k", capsize=3
+        )
+    left.set_title(
+        f"Mean normalised score, {', '.join(envs)} (running mean over {SMOOTH} evaluations)",
+        fontsize=8,
+    )
     left.set_xlabel("the student's environment steps (thousands)")
     left.grid(alpha=0.3)
     left.legend(loc="upper left", fontsize=7)
@@ -212,8 +243,9 @@ def aggregate_variants(scores: Scores, baseline: str) -> tuple[list[str], list[s
     return shown, [v for v in with_baseline if v not in shown], envs
 
 
-def draw_figures(scores: Scores, references: dict[str, Any], out: Path, *, baseline: str, reps: int,
-                 paper: bool) -> list[tuple[str, str]]:
+def draw_figures(
+    scores: Scores, references: dict[str, Any], out: Path, *, baseline: str, reps: int, paper: bool
+) -> list[tuple[str, str]]:
     """Draw one algorithm's figures into ``out``: the (file name, caption) of each. Without runs
     of ``baseline`` to compare with, only the learning curves."""
     algo, figures = scores.algo, []
@@ -226,7 +258,9 @@ def draw_figures(scores: Scores, references: dict[str, Any], out: Path, *, basel
     shown, left_out, envs = aggregate_variants(scores, baseline)
     if len(shown) > 1:
         path = plot_aggregate(scores, shown, out / f"{algo}_aggregate.png", reps=reps, paper=paper)
-        caption = "Aggregate Mean and IQM normalised scores" + (" (dashed: the paper's, digitised)" if paper else "")
+        caption = "Aggregate Mean and IQM normalised scores" + (
+            " (dashed: the paper's, digitised)" if paper else ""
+        )
         if left_out:
             caption += f"; {', '.join(left_out)} left out: not run on all of {', '.join(envs)}"
         figures.append((path.name, caption))
@@ -257,7 +291,9 @@ def _sweep_points(scores: Scores, key: str) -> list[Point]:
             runs = [r for rs in scores.runs[name].values() for r in rs]
             finals = np.array([final_score(scores.steps, c) for env in envs for c in envs[env]])
             mean, low, high = mean_ci(finals[:, None])
-            points.append((float(runs[0].config[key]), float(mean[0]), float(low[0]), float(high[0]), method))
+            points.append(
+                (float(runs[0].config[key]), float(mean[0]), float(low[0]), float(high[0]), method)
+            )
     return _varied(points)
 
 
@@ -278,24 +314,37 @@ def _teacher_points(scores: Scores, references: dict[str, Any]) -> list[Point]:
             finals = np.array([final_score(scores.steps, c) for c in curves])
             mean, low, high = mean_ci(finals[:, None])
             x = float(normalise(np.array([teacher]), ref["random"], ref["teacher"])[0])
-            points.append((x, float(mean[0]), float(low[0]), float(high[0]), f"{variant.method} ({env})"))
+            points.append(
+                (x, float(mean[0]), float(low[0]), float(high[0]), f"{variant.method} ({env})")
+            )
     return _varied(points)
 
 
-def _parameter_figures(scores: Scores, references: dict[str, Any], out: Path) -> list[tuple[str, str]]:
+def _parameter_figures(
+    scores: Scores, references: dict[str, Any], out: Path
+) -> list[tuple[str, str]]:
     """Final score against K, T and the teacher's score, for the variants a sweep made."""
     figures = []
-    for key, prefix, label in (("clusters", "K", "K (value clusters)"), ("truncate", "T", "T (truncation length)")):
+    for key, prefix, label in (
+        ("clusters", "K", "K (value clusters)"),
+        ("truncate", "T", "T (truncation length)"),
+    ):
         points = _sweep_points(scores, key)
         if points:
             name = f"{scores.algo}_sweep_{prefix}.png"
-            plot_parameter(points, label, f"{scores.algo.upper()}: final score against {prefix}", out / name)
+            plot_parameter(
+                points, label, f"{scores.algo.upper()}: final score against {prefix}", out / name
+            )
             figures.append((name, f"Final score against {label}"))
     points = _teacher_points(scores, references)
     if points:
         name = f"{scores.algo}_sweep_teacher.png"
-        plot_parameter(points, "the teacher's normalised score", f"{scores.algo.upper()}: final score against the teacher",
-                       out / name)  # fmt: skip
+        plot_parameter(
+            points,
+            "the teacher's normalised score",
+            f"{scores.algo.upper()}: final score against the teacher",
+            out / name,
+        )
         figures.append((name, "Final score against the teacher's score"))
     return figures
 
@@ -310,8 +359,13 @@ def read_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.array(steps), np.array(means), np.array(stds)
 
 
-def plot_curves(curves: dict[str, list[str | Path]], out: str | Path, *, title: str = "",
-                phase_steps: int | None = None) -> Path:  # fmt: skip
+def plot_curves(
+    curves: dict[str, list[str | Path]],
+    out: str | Path,
+    *,
+    title: str = "",
+    phase_steps: int | None = None,
+) -> Path:
     """One line per label: the mean over its runs, with a band of ±1 standard error (or, for a
     single run, ±1 std of its evaluation episodes); the snapshot phase shaded."""
     plt = _pyplot()

@@ -5,17 +5,27 @@ from __future__ import annotations
 import json
 import time
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from ..runs import RunDir
 from .figures import PAPER_NAMES, aggregate_variants, paper_curves
 from .scores import HEADLINE, Run, Scores, Variant
-from .stats import (MIN_SEEDS_FOR_A_VERDICT, SMOOTH, bootstrap_ratio, difference_ci, final_score, interval_estimates,
-                    mean_ci, probability_of_improvement, sample_efficiency_ratio)
+from .stats import (
+    MIN_SEEDS_FOR_A_VERDICT,
+    SMOOTH,
+    bootstrap_ratio,
+    difference_ci,
+    final_score,
+    interval_estimates,
+    mean_ci,
+    probability_of_improvement,
+    sample_efficiency_ratio,
+)
 
 MAIN = tuple(Variant(m) for m in HEADLINE)  # the variants with a line in headline.json
 
@@ -38,15 +48,26 @@ def _ratio_text(ratio: dict[str, float], interval: tuple[float, float, float] | 
     return text
 
 
-def header_section(runs: Sequence[Run], roots: Sequence[str | Path], references: dict[str, Any], *, reps: int,
-                   command: str) -> list[str]:
+def header_section(
+    runs: Sequence[Run],
+    roots: Sequence[str | Path],
+    references: dict[str, Any],
+    *,
+    reps: int,
+    command: str,
+) -> list[str]:
     """The report's title, how its numbers are made, the references, and the unfinished runs left out."""
     unfinished = [r for r in runs if not r.finished]
     md: list[str] = [
-        "# snapshotrl report", "",
+        "# snapshotrl report",
+        "",
         f"Generated {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} from {len(runs)} runs in "
-        + ", ".join(f"`{r}`" for r in roots) + (f" with `{command}`" if command else "") + ".", "",
-        "## How the numbers are made", "",
+        + ", ".join(f"`{r}`" for r in roots)
+        + (f" with `{command}`" if command else "")
+        + ".",
+        "",
+        "## How the numbers are made",
+        "",
         "- **Normalised score** = (return − random) / (teacher − random), per env: 0 is random play, "
         "1 the teacher. `random`: mean return of uniform random actions; `teacher`: the built-in teacher's card "
         "(both below, stored in `reference_scores.json`).",
@@ -65,15 +86,24 @@ def header_section(runs: Sequence[Run], roots: Sequence[str | Path], references:
         f"smoothed over {SMOOTH} evaluations; 95% CI from resampling seeds. `<x` : the method never reached the "
         "score (x is what the ratio would be had it reached it right after its last step).",
         "",
-        "| env | random | teacher |", "|---|---|---|",
-        *[f"| {e} | {references[e]['random']:.1f} | {references[e]['teacher']:.1f} |"
-          for e in sorted({r.env_id for r in runs})],
+        "| env | random | teacher |",
+        "|---|---|---|",
+        *[
+            f"| {e} | {references[e]['random']:.1f} | {references[e]['teacher']:.1f} |"
+            for e in sorted({r.env_id for r in runs})
+        ],
         "",
-    ]  # fmt: skip
+    ]
     if unfinished:
-        md += [f"**Not finished, left out ({len(unfinished)}):** "
-               + ", ".join(f"`{r.path.name}` ({int(r.steps[-1]) if len(r.steps) else 0:,} of "
-                           f"{int(r.config['total_timesteps']):,} steps)" for r in unfinished), ""]  # fmt: skip
+        md += [
+            f"**Not finished, left out ({len(unfinished)}):** "
+            + ", ".join(
+                f"`{r.path.name}` ({int(r.steps[-1]) if len(r.steps) else 0:,} of "
+                f"{int(r.config['total_timesteps']):,} steps)"
+                for r in unfinished
+            ),
+            "",
+        ]
     return md
 
 
@@ -97,12 +127,17 @@ def _versions_section(runs: Sequence[Run]) -> list[str]:
         started = {**versions, "snapshotrl_commit": commit}
         for later in resumes:  # only what the resume changed
             changed = [_version_text(k, later[k]) for k in later if later[k] != started.get(k)]
-            group["resumes"].append(f"  - {run.path.name} resumed with {', '.join(changed) or 'the same versions'}")
+            group["resumes"].append(
+                f"  - {run.path.name} resumed with {', '.join(changed) or 'the same versions'}"
+            )
     md = []
     for line, group in sorted(groups.items()):
         md.append(f"- {line}: {group['runs']} run{'s' if group['runs'] != 1 else ''}")
         if group["commits"]:
-            md.append("  - snapshotrl commits: " + ", ".join(f"{c} ({n})" for c, n in sorted(group["commits"].items())))
+            md.append(
+                "  - snapshotrl commits: "
+                + ", ".join(f"{c} ({n})" for c, n in sorted(group["commits"].items()))
+            )
         md += sorted(group["resumes"])
     return md
 
@@ -115,23 +150,40 @@ def _version_text(key: str, value: Any) -> str:
 # One algorithm's section
 
 
-def algo_section(scores: Scores, figures: list[tuple[str, str]], *, baseline: str, reps: int, paper: bool
-                 ) -> tuple[list[str], dict[str, Any]]:
+def algo_section(
+    scores: Scores, figures: list[tuple[str, str]], *, baseline: str, reps: int, paper: bool
+) -> tuple[list[str], dict[str, Any]]:
     """One algorithm's section of the report (its figures already drawn), and its headline numbers."""
     variants = scores.ordered()
-    md = [f"## {scores.algo.upper()}", "", *_runs_left_out(scores), *_runs_table(scores, variants),
-          *_final_scores_table(scores, variants, reps)]
+    md = [
+        f"## {scores.algo.upper()}",
+        "",
+        *_runs_left_out(scores),
+        *_runs_table(scores, variants),
+        *_final_scores_table(scores, variants, reps),
+    ]
     if baseline not in scores.curves:
         md += [f"No `{baseline}` runs for {scores.algo}: no comparisons.", ""]
         return md + [f"![{t}]({n})" for n, t in figures] + [""], {}
-    comparisons = [_compare(scores, v, baseline, envs, reps) for v in variants if (envs := scores.envs(v, baseline))]
-    md += _against_baseline_table(comparisons, baseline) + _observations(scores, comparisons, baseline, reps)
+    comparisons = [
+        _compare(scores, v, baseline, envs, reps)
+        for v in variants
+        if (envs := scores.envs(v, baseline))
+    ]
+    md += _against_baseline_table(comparisons, baseline) + _observations(
+        scores, comparisons, baseline, reps
+    )
     shown = aggregate_variants(scores, baseline)[0]
     if len(shown) > 1 and paper and scores.algo in paper_curves():
         md += _paper_comparison(scores, shown, baseline)
-    headline = {f"{scores.algo}/{c.variant}": _headline_entry(scores, c, baseline, reps) for c in comparisons
-                if c.poi is not None and scores.variants[c.variant] in MAIN}
-    md += ["### Figures", ""] + [f"**{caption}**\n\n![{caption}]({name})\n" for name, caption in figures]
+    headline = {
+        f"{scores.algo}/{c.variant}": _headline_entry(scores, c, baseline, reps)
+        for c in comparisons
+        if c.poi is not None and scores.variants[c.variant] in MAIN
+    }
+    md += ["### Figures", ""] + [
+        f"**{caption}**\n\n![{caption}]({name})\n" for name, caption in figures
+    ]
     return md, headline
 
 
@@ -142,33 +194,51 @@ def _runs_left_out(scores: Scores) -> list[str]:
     md = []
     longer = sorted(set(ends) - {last})
     if longer:
-        md += [f"Runs longer than {last:,} steps ({', '.join(f'{s:,}' for s in longer)}) are cut to "
-               f"{last:,}, the last step all runs were evaluated at, so that all are compared on "
-               "the same steps; report them apart for their whole length.", ""]  # fmt: skip
+        md += [
+            f"Runs longer than {last:,} steps ({', '.join(f'{s:,}' for s in longer)}) are cut to "
+            f"{last:,}, the last step all runs were evaluated at, so that all are compared on "
+            "the same steps; report them apart for their whole length.",
+            "",
+        ]
     if scores.too_short:
-        md += [f"**Shorter than half the longest run ({max(ends):,} steps), left out ({len(scores.too_short)}):** "
-               + ", ".join(f"`{r.path.name}` ({int(r.steps[-1]):,} steps)" for r in scores.too_short)
-               + "; report them apart.", ""]  # fmt: skip
+        md += [
+            f"**Shorter than half the longest run ({max(ends):,} steps), left out ({len(scores.too_short)}):** "
+            + ", ".join(f"`{r.path.name}` ({int(r.steps[-1]):,} steps)" for r in scores.too_short)
+            + "; report them apart.",
+            "",
+        ]
     return md
 
 
 def _runs_table(scores: Scores, variants: Sequence[str]) -> list[str]:
     """Each variant's runs per env: their seeds, steps and settings."""
-    md = ["### Runs", "", "| variant | env | seeds | steps | settings off their defaults |", "|---|---|---|---|---|"]
+    md = [
+        "### Runs",
+        "",
+        "| variant | env | seeds | steps | settings off their defaults |",
+        "|---|---|---|---|---|",
+    ]
     for variant in variants:
         for env, runs in sorted(scores.runs[variant].items()):
             off = sorted({r.tag for r in runs})
-            md.append(f"| {variant} | {env} | {', '.join(str(r.seed) for r in runs)} | {int(scores.steps[-1]):,} | "
-                      f"{'; '.join(t.replace('__', ', ') for t in off if t) or 'none'} |")  # fmt: skip
+            md.append(
+                f"| {variant} | {env} | {', '.join(str(r.seed) for r in runs)} | {int(scores.steps[-1]):,} | "
+                f"{'; '.join(t.replace('__', ', ') for t in off if t) or 'none'} |"
+            )
     return md + [""]
 
 
 def _final_scores_table(scores: Scores, variants: Sequence[str], reps: int) -> list[str]:
     """Each variant's final score on each env, in returns and normalised."""
     all_envs = sorted({e for v in variants for e in scores.raw[v]})
-    md = ["### Final scores per env", "",
-          "Return: mean ± std over seeds; normalised: mean [95% bootstrap CI over seeds].", "",
-          "| variant | " + " | ".join(all_envs) + " |", "|---|" + "---|" * len(all_envs)]  # fmt: skip
+    md = [
+        "### Final scores per env",
+        "",
+        "Return: mean ± std over seeds; normalised: mean [95% bootstrap CI over seeds].",
+        "",
+        "| variant | " + " | ".join(all_envs) + " |",
+        "|---|" + "---|" * len(all_envs),
+    ]
     for variant in variants:
         cells = []
         for env in all_envs:
@@ -179,7 +249,9 @@ def _final_scores_table(scores: Scores, variants: Sequence[str], reps: int) -> l
             norm = np.array([final_score(scores.steps, c) for c in scores.curves[variant][env]])
             mean, low, high = mean_ci(norm[:, None], reps=reps)
             spread = f" ± {raw.std():.0f}" if len(raw) > 1 else ""
-            cells.append(f"{raw.mean():.0f}{spread} ({_fmt(float(mean[0]), float(low[0]), float(high[0]), seeds=len(raw))})")
+            cells.append(
+                f"{raw.mean():.0f}{spread} ({_fmt(float(mean[0]), float(low[0]), float(high[0]), seeds=len(raw))})"
+            )
         md.append(f"| {variant} | " + " | ".join(cells) + " |")
     return md + [""]
 
@@ -199,7 +271,9 @@ class _Comparison:
     few: bool = False  # one seed on a side: no interval to speak of
 
 
-def _compare(scores: Scores, variant: str, baseline: str, envs: list[str], reps: int) -> _Comparison:
+def _compare(
+    scores: Scores, variant: str, baseline: str, envs: list[str], reps: int
+) -> _Comparison:
     """The aggregates of ``variant`` over ``envs`` and, unless it is the baseline, how it does against it."""
     finals = interval_estimates({"x": scores.matrix(variant, envs, final=True)}, reps=reps)["x"]
     mean, iqm_ = (tuple(float(np.ravel(a)[0]) for a in finals[k]) for k in ("Mean", "IQM"))
@@ -211,28 +285,41 @@ def _compare(scores: Scores, variant: str, baseline: str, envs: list[str], reps:
     comparison.poi = probability_of_improvement(x, y, reps=reps)
     b_curves, m_curves = scores.matrix(baseline, envs), scores.matrix(variant, envs)
     for fraction in (1.0, 0.5):
-        ratio = sample_efficiency_ratio(scores.steps, b_curves.mean((0, 1)), m_curves.mean((0, 1)), fraction)
-        comparison.ratios[fraction] = (ratio, bootstrap_ratio(scores.steps, b_curves, m_curves, fraction, reps=reps))
+        ratio = sample_efficiency_ratio(
+            scores.steps, b_curves.mean((0, 1)), m_curves.mean((0, 1)), fraction
+        )
+        comparison.ratios[fraction] = (
+            ratio,
+            bootstrap_ratio(scores.steps, b_curves, m_curves, fraction, reps=reps),
+        )
     comparison.few = min(seeds, y.shape[0]) < 2
     return comparison
 
 
 def _against_baseline_table(comparisons: Sequence[_Comparison], baseline: str) -> list[str]:
     """A row per variant: its aggregates, P(improvement) and sample-efficiency ratios."""
-    md = ["### Against the baseline", "",
-          f"Over the envs both have runs on. Normalised final scores; ratio = {baseline}'s steps ÷ the method's. "
-          "Aggregates take the same number of seeds on every env (rliable's stratified bootstrap needs a full "
-          "matrix): the first n by seed, n = the fewest any of these envs has (`runs` = n × envs); the "
-          "per-env tables use all.", "",
-          "| variant | envs | runs | Mean | IQM | P(variant > baseline) | ratio at baseline's final | ratio at 50% of it |",
-          "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    md = [
+        "### Against the baseline",
+        "",
+        f"Over the envs both have runs on. Normalised final scores; ratio = {baseline}'s steps ÷ the method's. "
+        "Aggregates take the same number of seeds on every env (rliable's stratified bootstrap needs a full "
+        "matrix): the first n by seed, n = the fewest any of these envs has (`runs` = n × envs); the "
+        "per-env tables use all.",
+        "",
+        "| variant | envs | runs | Mean | IQM | P(variant > baseline) | ratio at baseline's final | ratio at 50% of it |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for c in comparisons:
-        row = (f"| {c.variant} | {', '.join(c.envs)} | {c.seeds * len(c.envs)} | {_fmt(*c.mean, seeds=c.seeds)} | "
-               f"{_fmt(*c.iqm, seeds=c.seeds)} |")
+        row = (
+            f"| {c.variant} | {', '.join(c.envs)} | {c.seeds * len(c.envs)} | {_fmt(*c.mean, seeds=c.seeds)} | "
+            f"{_fmt(*c.iqm, seeds=c.seeds)} |"
+        )
         if c.poi is None:
             md.append(row + " – | – | – |")
             continue
-        at, half = (_ratio_text(c.ratios[f][0], None if c.few else c.ratios[f][1]) for f in (1.0, 0.5))
+        at, half = (
+            _ratio_text(c.ratios[f][0], None if c.few else c.ratios[f][1]) for f in (1.0, 0.5)
+        )
         md.append(row + f" {_fmt(*c.poi, seeds=1 if c.few else 2)} | {at} | {half} |")
     return md
 
@@ -246,20 +333,39 @@ def _headline_entry(scores: Scores, c: _Comparison, baseline: str, reps: int) ->
         return {**value, "ci": interval[:2], "never_reached_fraction": interval[2]}
 
     return {
-        "envs": c.envs, "runs": c.seeds * len(c.envs), "steps": int(scores.steps[-1]),
-        "final_mean": c.mean, "final_iqm": c.iqm,
-        "baseline_final_mean": tuple(float(np.ravel(a)[0]) for a in interval_estimates({"b": y}, reps=reps)["b"]["Mean"]),
+        "envs": c.envs,
+        "runs": c.seeds * len(c.envs),
+        "steps": int(scores.steps[-1]),
+        "final_mean": c.mean,
+        "final_iqm": c.iqm,
+        "baseline_final_mean": tuple(
+            float(np.ravel(a)[0]) for a in interval_estimates({"b": y}, reps=reps)["b"]["Mean"]
+        ),
         "probability_of_improvement": c.poi,
-        "ratio_at_baseline_final": ratio(1.0), "ratio_at_half": ratio(0.5),
-    }  # fmt: skip
+        "ratio_at_baseline_final": ratio(1.0),
+        "ratio_at_half": ratio(0.5),
+    }
 
 
-def _observations(scores: Scores, comparisons: Sequence[_Comparison], baseline: str, reps: int) -> list[str]:
+def _observations(
+    scores: Scores, comparisons: Sequence[_Comparison], baseline: str, reps: int
+) -> list[str]:
     """A line per variant and env on which it was compared with the baseline."""
-    lines = [_env_observation(scores, c, env, baseline, reps) for c in comparisons if c.poi is not None for env in c.envs]
-    return ["", "### What the numbers show, env by env", "",
-            "Generated from the runs: differences of final normalised scores with 95% bootstrap CIs over seeds.", "",
-            *lines, ""]  # fmt: skip
+    lines = [
+        _env_observation(scores, c, env, baseline, reps)
+        for c in comparisons
+        if c.poi is not None
+        for env in c.envs
+    ]
+    return [
+        "",
+        "### What the numbers show, env by env",
+        "",
+        "Generated from the runs: differences of final normalised scores with 95% bootstrap CIs over seeds.",
+        "",
+        *lines,
+        "",
+    ]
 
 
 def _env_observation(scores: Scores, c: _Comparison, env: str, baseline: str, reps: int) -> str:
@@ -270,15 +376,27 @@ def _env_observation(scores: Scores, c: _Comparison, env: str, baseline: str, re
     if min(len(xb), len(yb)) < MIN_SEEDS_FOR_A_VERDICT:
         verdict = f"too few seeds to tell (fewer than {MIN_SEEDS_FOR_A_VERDICT} on a side)"
     else:
-        verdict = "higher" if low > 0 else "lower" if high < 0 else "not clearly different (the CI spans 0)"
-    final, half = (f"{what} {_reached(scores, c, env, baseline, fraction, reps)}"
-                   for fraction, what in ((1.0, "final score"), (0.5, "half of it")))
-    return (f"- {env}, {c.variant}: final normalised score {xb.mean():.2f} vs {yb.mean():.2f} for "
-            f"{baseline}: {d:+.2f} [{low:+.2f}, {high:+.2f}], {verdict}; reaches {baseline}'s "
-            f"{final}, {half} ({len(xb)} vs {len(yb)} seeds).")  # fmt: skip
+        verdict = (
+            "higher"
+            if low > 0
+            else "lower"
+            if high < 0
+            else "not clearly different (the CI spans 0)"
+        )
+    final, half = (
+        f"{what} {_reached(scores, c, env, baseline, fraction, reps)}"
+        for fraction, what in ((1.0, "final score"), (0.5, "half of it"))
+    )
+    return (
+        f"- {env}, {c.variant}: final normalised score {xb.mean():.2f} vs {yb.mean():.2f} for "
+        f"{baseline}: {d:+.2f} [{low:+.2f}, {high:+.2f}], {verdict}; reaches {baseline}'s "
+        f"{final}, {half} ({len(xb)} vs {len(yb)} seeds)."
+    )
 
 
-def _reached(scores: Scores, c: _Comparison, env: str, baseline: str, fraction: float, reps: int) -> str:
+def _reached(
+    scores: Scores, c: _Comparison, env: str, baseline: str, fraction: float, reps: int
+) -> str:
     """How fast a variant reaches ``fraction`` of the baseline's final score on one env."""
     b_env, m_env = scores.curves[baseline][env], scores.curves[c.variant][env]
     r = sample_efficiency_ratio(scores.steps, b_env.mean(0), m_env.mean(0), fraction)
@@ -287,7 +405,9 @@ def _reached(scores: Scores, c: _Comparison, env: str, baseline: str, fraction: 
     elif c.envs == [env]:  # the aggregate is this env, on all its seeds: same interval
         interval = c.ratios[fraction][1]
     else:
-        interval = bootstrap_ratio(scores.steps, b_env[:, None], m_env[:, None], fraction, reps=reps)
+        interval = bootstrap_ratio(
+            scores.steps, b_env[:, None], m_env[:, None], fraction, reps=reps
+        )
     steps = "not within the run" if r["bound"] == "<" else f"{r['method_steps'] / 1000:.0f}k steps"
     return f"{_ratio_text(r, interval)} as fast ({steps} vs {r['baseline_steps'] / 1000:.0f}k)"
 
@@ -301,19 +421,34 @@ def _paper_comparison(scores: Scores, variants: Sequence[str], baseline: str) ->
     at = int(np.argmin(np.abs(steps - step)))
     envs = scores.envs(*variants)
     spacing = float(np.median(np.diff(steps)))
-    if at == 0 or step > steps[-1] + 1.5 * spacing:  # far shorter or longer than the curves (1M steps is in)
-        return ["### Next to the paper", "",
-                f"Not compared: the paper's curves are digitised every {spacing:,.0f} steps from "
-                f"{int(steps[0]):,} to {int(steps[-1]):,}, and these runs end at {step:,}.", ""]  # fmt: skip
-    md = ["### Next to the paper", "",
-          f"Mean normalised score at step {step:,}: ours is the final score (the evaluations of the last 10% of the "
-          f"steps) over {', '.join(envs)}; the paper's is its aggregate over six envs "
-          f"(Hopper, Walker2d, HalfCheetah, Ant, Swimmer, Humanoid), digitised at {int(steps[at]):,} steps; the paper "
-          "does not say how it normalises, so compare the gap more than the levels.", "",
-          "| method | ours | paper |", "|---|---|---|"]  # fmt: skip
+    if (
+        at == 0 or step > steps[-1] + 1.5 * spacing
+    ):  # far shorter or longer than the curves (1M steps is in)
+        return [
+            "### Next to the paper",
+            "",
+            f"Not compared: the paper's curves are digitised every {spacing:,.0f} steps from "
+            f"{int(steps[0]):,} to {int(steps[-1]):,}, and these runs end at {step:,}.",
+            "",
+        ]
+    md = [
+        "### Next to the paper",
+        "",
+        f"Mean normalised score at step {step:,}: ours is the final score (the evaluations of the last 10% of the "
+        f"steps) over {', '.join(envs)}; the paper's is its aggregate over six envs "
+        f"(Hopper, Walker2d, HalfCheetah, Ant, Swimmer, Humanoid), digitised at {int(steps[at]):,} steps; the paper "
+        "does not say how it normalises, so compare the gap more than the levels.",
+        "",
+        "| method | ours | paper |",
+        "|---|---|---|",
+    ]
     for variant in variants:
         ours = float(np.mean(scores.matrix(variant, envs, final=True)))
         label = names.get(variant)
-        theirs = reference[scores.algo]["Mean"].get(label, [None] * len(steps))[at] if label else None
-        md.append(f"| {variant} | {ours:.2f} | {'–' if theirs is None else f'{theirs:.2f} ({label})'} |")
+        theirs = (
+            reference[scores.algo]["Mean"].get(label, [None] * len(steps))[at] if label else None
+        )
+        md.append(
+            f"| {variant} | {ours:.2f} | {'–' if theirs is None else f'{theirs:.2f} ({label})'} |"
+        )
     return md + [""]

@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 import re
 from collections import defaultdict
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -18,7 +19,12 @@ from ..wrappers import METHODS
 from .stats import final_score
 
 RANDOM_EPISODES = 100
-HEADLINE = ("baseline", "s3rl", "jsrl", "srl")  # the untagged methods of the main figures, in this order
+HEADLINE = (
+    "baseline",
+    "s3rl",
+    "jsrl",
+    "srl",
+)  # the untagged methods of the main figures, in this order
 
 
 # --------------------------------------------------------------------------------------
@@ -40,8 +46,12 @@ class Variant:
     """
 
     method: str
-    parts: tuple[str, ...] = ()  # the parts of its variant tag that tell it apart, e.g. ("K3", "T50")
-    settings: dict[str, Any] = field(default_factory=dict, compare=False)  # setting -> value, one per part
+    parts: tuple[
+        str, ...
+    ] = ()  # the parts of its variant tag that tell it apart, e.g. ("K3", "T50")
+    settings: dict[str, Any] = field(
+        default_factory=dict, compare=False
+    )  # setting -> value, one per part
 
     @property
     def name(self) -> str:
@@ -86,8 +96,9 @@ def _tag_parts(tag: str) -> list[str]:
     return [part for part in tag.split("__") if part]  # variant_tag joins its parts with "__"
 
 
-def _settings_of_parts(algo: str, settings: dict[str, Any], teacher: str | None, snapshots: str | None
-                       ) -> dict[str, tuple[str, Any]]:  # fmt: skip
+def _settings_of_parts(
+    algo: str, settings: dict[str, Any], teacher: str | None, snapshots: str | None
+) -> dict[str, tuple[str, Any]]:
     """Each part of a run's variant tag -> the (setting, value) it stands for: variant_tag, asked
     about one setting at a time, says which part is whose."""
     alone = {k: settings[k] for k in ("method", "env_id") if k in settings}
@@ -108,10 +119,24 @@ def _read_run(run_dir: RunDir, config: dict[str, Any]) -> tuple[Run, dict[str, t
     sources = run_dir.read_sources()
     # The variant comes from what the run *is* (its config), not from its directory's name.
     settings = {k: v for k, v in config.items() if k != "algorithm"}
-    teacher, snapshots = sources.get("requested_teacher", sources.get("teacher")), sources.get("snapshots")
+    teacher, snapshots = (
+        sources.get("requested_teacher", sources.get("teacher")),
+        sources.get("snapshots"),
+    )
     tag = variant_tag(config["algorithm"], settings, teacher, snapshots)
-    run = Run(run_dir.root, config["env_id"], config["algorithm"], config["method"], int(config["seed"]), tag, config,
-              np.array(steps, dtype=np.int64), np.array(returns, dtype=float), sources, run_dir.finished())  # fmt: skip
+    run = Run(
+        run_dir.root,
+        config["env_id"],
+        config["algorithm"],
+        config["method"],
+        int(config["seed"]),
+        tag,
+        config,
+        np.array(steps, dtype=np.int64),
+        np.array(returns, dtype=float),
+        sources,
+        run_dir.finished(),
+    )
     return run, _settings_of_parts(config["algorithm"], settings, teacher, snapshots)
 
 
@@ -135,7 +160,9 @@ def find_runs(roots: Iterable[str | Path]) -> list[Run]:
     found = [found for root in roots for found in _runs_under(Path(root))]
     # Settings every run of a method shares (say, a 50k-step phase throughout) tell no run apart:
     # they are left out of its variant (and listed in the report's table of runs).
-    by_method: dict[tuple[str, str], list[tuple[Run, dict[str, tuple[str, Any]]]]] = defaultdict(list)
+    by_method: dict[tuple[str, str], list[tuple[Run, dict[str, tuple[str, Any]]]]] = defaultdict(
+        list
+    )
     for run, parts in found:
         by_method[(run.algo, run.method)].append((run, parts))
     for group in by_method.values():
@@ -148,8 +175,10 @@ def find_runs(roots: Iterable[str | Path]) -> list[Run]:
     for run in runs:
         key = (run.algo, run.env_id, run.kind, run.seed)
         if key in seen:
-            raise ValueError(f"{seen[key]} and {run.path} are the same run ({run.variant}, {run.env_id}, seed "
-                             f"{run.seed}): report one of them")  # fmt: skip
+            raise ValueError(
+                f"{seen[key]} and {run.path} are the same run ({run.variant}, {run.env_id}, seed "
+                f"{run.seed}): report one of them"
+            )
         seen[key] = run.path
     return runs
 
@@ -159,9 +188,14 @@ def _variant_order(variants: Iterable[Variant]) -> list[Variant]:
     rank = {m: i for i, m in enumerate(METHODS)}
 
     def numbers_as_numbers(name: str) -> list[tuple[int, Any]]:  # "s3rl [K2]" before "s3rl [K10]"
-        return [(1, float(part)) if i % 2 else (0, part) for i, part in enumerate(re.split(r"(\d+(?:\.\d+)?)", name))]
+        return [
+            (1, float(part)) if i % 2 else (0, part)
+            for i, part in enumerate(re.split(r"(\d+(?:\.\d+)?)", name))
+        ]
 
-    return sorted(variants, key=lambda v: (rank.get(v.method, len(rank)), numbers_as_numbers(v.name)))
+    return sorted(
+        variants, key=lambda v: (rank.get(v.method, len(rank)), numbers_as_numbers(v.name))
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -191,14 +225,18 @@ def teacher_return(env_id: str) -> float:
 
     card = builtin_card(env_id)
     if card is None and env_id not in builtin_teachers():
-        raise ValueError(f"no built-in teacher for {env_id} to normalise with: give its teacher's return in a "
-                         f'--references file ({{"{env_id}": {{"teacher": ...}}}})') from None
+        raise ValueError(
+            f"no built-in teacher for {env_id} to normalise with: give its teacher's return in a "
+            f'--references file ({{"{env_id}": {{"teacher": ...}}}})'
+        ) from None
     if not card or "eval_return_mean" not in card:
         raise ValueError(f"the built-in teacher of {env_id} has no card with a score")
     return float(card["eval_return_mean"])
 
 
-def reference_scores(env_ids: Iterable[str], path: str | Path | None = None) -> dict[str, dict[str, Any]]:
+def reference_scores(
+    env_ids: Iterable[str], path: str | Path | None = None
+) -> dict[str, dict[str, Any]]:
     """``{env: {"random": r, "teacher": t, ...}}``: read from ``path`` where it has them, measured
     (random) or read from the built-in teacher's card (teacher) where not, and written back."""
     stored: dict[str, dict[str, Any]] = {}
@@ -209,14 +247,20 @@ def reference_scores(env_ids: Iterable[str], path: str | Path | None = None) -> 
         entry = stored.setdefault(env_id, {})
         if "random" not in entry:
             entry["random"] = measure_random_return(env_id)
-            entry["random_how"] = f"mean of {RANDOM_EPISODES} episodes of uniform random actions, seeds 0-{RANDOM_EPISODES - 1}"
+            entry["random_how"] = (
+                f"mean of {RANDOM_EPISODES} episodes of uniform random actions, seeds 0-{RANDOM_EPISODES - 1}"
+            )
             changed = True
         if "teacher" not in entry:
             entry["teacher"] = teacher_return(env_id)
-            entry["teacher_how"] = "the built-in teacher's card: 10 deterministic episodes, seeds 0-9"
+            entry["teacher_how"] = (
+                "the built-in teacher's card: 10 deterministic episodes, seeds 0-9"
+            )
             changed = True
         if entry["teacher"] == entry["random"]:
-            raise ValueError(f"{env_id}: the teacher's and random returns are equal; cannot normalise")
+            raise ValueError(
+                f"{env_id}: the teacher's and random returns are equal; cannot normalise"
+            )
     if changed and path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(json.dumps(stored, indent=2) + "\n")
@@ -248,7 +292,9 @@ class Scores:
     curves: dict[str, dict[str, np.ndarray]]  # variant -> env -> (seeds, steps), normalised
     raw: dict[str, dict[str, np.ndarray]]  # the same, in returns
     runs: dict[str, dict[str, list[Run]]]  # variant -> env -> its runs, in seed order
-    too_short: list[Run] = field(default_factory=list)  # finished, but under half the longest: left out
+    too_short: list[Run] = field(
+        default_factory=list
+    )  # finished, but under half the longest: left out
     variants: dict[str, Variant] = field(default_factory=dict)  # name -> its Variant
 
     def envs(self, *variants: str) -> list[str]:
@@ -293,9 +339,11 @@ def build_scores(runs: list[Run], references: dict[str, dict[str, Any]], algo: s
     # were all evaluated, not on values interpolated between evaluations.
     common = set.intersection(*(set(r.steps[r.steps <= last].tolist()) for r in mine))
     if len(common) < 2:
-        raise ValueError(f"the finished {algo} runs have fewer than two evaluation steps in common "
-                         f"(evaluated every {sorted({int(r.config.get('eval_every', 0)) for r in mine})} steps): "
-                         "report runs evaluated on the same steps")  # fmt: skip
+        raise ValueError(
+            f"the finished {algo} runs have fewer than two evaluation steps in common "
+            f"(evaluated every {sorted({int(r.config.get('eval_every', 0)) for r in mine})} steps): "
+            "report runs evaluated on the same steps"
+        )
     grid = np.array(sorted(common))
     curves: dict[str, dict[str, list[np.ndarray]]] = defaultdict(lambda: defaultdict(list))
     raw: dict[str, dict[str, list[np.ndarray]]] = defaultdict(lambda: defaultdict(list))
@@ -309,4 +357,12 @@ def build_scores(runs: list[Run], references: dict[str, dict[str, Any]], algo: s
         grouped[run.variant][run.env_id].append(run)
         variants.setdefault(run.variant, run.kind)
     stack = lambda d: {v: {e: np.stack(c) for e, c in envs.items()} for v, envs in d.items()}  # noqa: E731
-    return Scores(algo, grid, stack(curves), stack(raw), {v: dict(e) for v, e in grouped.items()}, too_short, variants)
+    return Scores(
+        algo,
+        grid,
+        stack(curves),
+        stack(raw),
+        {v: dict(e) for v, e in grouped.items()},
+        too_short,
+        variants,
+    )

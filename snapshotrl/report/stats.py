@@ -45,8 +45,9 @@ def _seeded(seed: int):
         np.random.set_state(state)
 
 
-def interval_estimates(scores: dict[str, np.ndarray], reps: int = 2000, seed: int = 0
-                       ) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]]:  # fmt: skip
+def interval_estimates(
+    scores: dict[str, np.ndarray], reps: int = 2000, seed: int = 0
+) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
     """``{method: {"Mean"|"IQM": (point, low, high)}}`` with 95% stratified bootstrap intervals.
 
     ``scores[method]`` is ``(runs, tasks)`` (final scores) or ``(runs, tasks, steps)`` (curves);
@@ -60,14 +61,22 @@ def interval_estimates(scores: dict[str, np.ndarray], reps: int = 2000, seed: in
         for name, func in AGGREGATES.items():
             with _seeded(seed):
                 point, interval = rly.get_interval_estimates(
-                    {method: matrix}, lambda m, f=func: np.atleast_1d(f(m)), reps=reps,
-                    random_state=np.random.RandomState(seed))  # fmt: skip
-            out[method][name] = (np.atleast_1d(point[method]), interval[method][0], interval[method][1])
+                    {method: matrix},
+                    lambda m, f=func: np.atleast_1d(f(m)),
+                    reps=reps,
+                    random_state=np.random.RandomState(seed),
+                )
+            out[method][name] = (
+                np.atleast_1d(point[method]),
+                interval[method][0],
+                interval[method][1],
+            )
     return out
 
 
-def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = 2000, seed: int = 0
-                               ) -> tuple[float, float, float]:  # fmt: skip
+def probability_of_improvement(
+    x: np.ndarray, y: np.ndarray, reps: int = 2000, seed: int = 0
+) -> tuple[float, float, float]:
     """P(X > Y): the chance that a run of X beats a run of Y on the same task (ties count half),
     averaged over tasks, with a 95% bootstrap interval. ``x``, ``y``: ``(runs, tasks)``.
 
@@ -78,8 +87,12 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = 2000, s
     from rliable import metrics
 
     with _seeded(seed):
-        point, interval = rly.get_interval_estimates({"pair": [x, y]}, metrics.probability_of_improvement,
-                                                     reps=reps, random_state=np.random.RandomState(seed))  # fmt: skip
+        point, interval = rly.get_interval_estimates(
+            {"pair": [x, y]},
+            metrics.probability_of_improvement,
+            reps=reps,
+            random_state=np.random.RandomState(seed),
+        )
     low, high = np.ravel(interval["pair"])
     return float(np.ravel(point["pair"])[0]), float(low), float(high)
 
@@ -100,8 +113,13 @@ def steps_to_reach(steps: np.ndarray, curve: np.ndarray, target: float) -> float
     return float(steps[reached[0]]) if len(reached) else math.inf
 
 
-def sample_efficiency_ratio(steps: np.ndarray, baseline: np.ndarray, method: np.ndarray,
-                            fraction: float = 1.0, window: int = SMOOTH) -> dict[str, float]:  # fmt: skip
+def sample_efficiency_ratio(
+    steps: np.ndarray,
+    baseline: np.ndarray,
+    method: np.ndarray,
+    fraction: float = 1.0,
+    window: int = SMOOTH,
+) -> dict[str, float]:
     """Steps the baseline needs to reach ``fraction`` of its final score / steps the method needs.
 
     ``baseline``, ``method``: mean curves at ``steps``. The final score is the mean of the last
@@ -129,9 +147,17 @@ def sample_efficiency_ratio(steps: np.ndarray, baseline: np.ndarray, method: np.
     method_steps = max(steps_to_reach(steps, m, target), first)
     bound = "="
     if math.isinf(method_steps):
-        method_steps, bound = float(steps[-1] + (steps[-1] - steps[-2] if len(steps) > 1 else 1)), "<"
-    return {"target": target, "baseline_steps": float(baseline_steps), "method_steps": float(method_steps),
-            "ratio": float(baseline_steps / method_steps), "bound": bound}  # fmt: skip
+        method_steps, bound = (
+            float(steps[-1] + (steps[-1] - steps[-2] if len(steps) > 1 else 1)),
+            "<",
+        )
+    return {
+        "target": target,
+        "baseline_steps": float(baseline_steps),
+        "method_steps": float(method_steps),
+        "ratio": float(baseline_steps / method_steps),
+        "bound": bound,
+    }
 
 
 def final_score(steps: np.ndarray, curve: np.ndarray) -> float:
@@ -144,8 +170,14 @@ def final_score(steps: np.ndarray, curve: np.ndarray) -> float:
     return float(np.mean(np.asarray(curve)[-last:]))
 
 
-def bootstrap_ratio(steps: np.ndarray, baseline: np.ndarray, method: np.ndarray, fraction: float,
-                    reps: int = 1000, seed: int = 0) -> tuple[float, float, float]:  # fmt: skip
+def bootstrap_ratio(
+    steps: np.ndarray,
+    baseline: np.ndarray,
+    method: np.ndarray,
+    fraction: float,
+    reps: int = 1000,
+    seed: int = 0,
+) -> tuple[float, float, float]:
     """95% interval of the aggregate sample-efficiency ratio, resampling seeds within each env,
     and the fraction of resamples in which the method never reached the score (their ratios
     are upper bounds).
@@ -155,8 +187,17 @@ def bootstrap_ratio(steps: np.ndarray, baseline: np.ndarray, method: np.ndarray,
     rng = np.random.default_rng(seed)
     values, bounds = [], 0
     for _ in range(reps):
-        b = np.stack([baseline[rng.integers(0, len(baseline), len(baseline)), t] for t in range(baseline.shape[1])], 1)
-        m = np.stack([method[rng.integers(0, len(method), len(method)), t] for t in range(method.shape[1])], 1)
+        b = np.stack(
+            [
+                baseline[rng.integers(0, len(baseline), len(baseline)), t]
+                for t in range(baseline.shape[1])
+            ],
+            1,
+        )
+        m = np.stack(
+            [method[rng.integers(0, len(method), len(method)), t] for t in range(method.shape[1])],
+            1,
+        )
         ratio = sample_efficiency_ratio(steps, b.mean((0, 1)), m.mean((0, 1)), fraction)
         values.append(ratio["ratio"])
         bounds += ratio["bound"] == "<"
@@ -164,7 +205,9 @@ def bootstrap_ratio(steps: np.ndarray, baseline: np.ndarray, method: np.ndarray,
     return float(low), float(high), bounds / reps
 
 
-def mean_ci(matrix: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def mean_ci(
+    matrix: np.ndarray, reps: int = 2000, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean over runs (axis 0) and a 95% percentile-bootstrap interval of it."""
     rng = np.random.default_rng(seed)
     n = len(matrix)
@@ -175,9 +218,14 @@ def mean_ci(matrix: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[np.nda
     return matrix.mean(0), low, high
 
 
-def difference_ci(x: np.ndarray, y: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+def difference_ci(
+    x: np.ndarray, y: np.ndarray, reps: int = 2000, seed: int = 0
+) -> tuple[float, float, float]:
     """Mean(x) - mean(y) of two sets of final scores, with a 95% bootstrap interval over runs."""
     rng = np.random.default_rng(seed)
-    diffs = [x[rng.integers(0, len(x), len(x))].mean() - y[rng.integers(0, len(y), len(y))].mean() for _ in range(reps)]
+    diffs = [
+        x[rng.integers(0, len(x), len(x))].mean() - y[rng.integers(0, len(y), len(y))].mean()
+        for _ in range(reps)
+    ]
     low, high = np.quantile(diffs, [0.025, 0.975])
     return float(x.mean() - y.mean()), float(low), float(high)

@@ -1,5 +1,6 @@
-"""The one rule for counts given as arguments (K, T, episodes, steps): what they take, how a
-wrong one is refused. The core, the configs and the command line all use it.
+"""What the package accepts from its users, each rule in one place: counts given as arguments
+(K, T, episodes, steps), and whether a file may be unpickled. The core, the configs, the
+teachers and the command line all use it.
 
 >>> check_count("truncate", 100, 1)
 100
@@ -14,7 +15,17 @@ ValueError: phase_steps must be an integer >= 0, got -1
 from __future__ import annotations
 
 import numbers
+import os
 from typing import Any
+
+# Set to "1" (by --trust-pickle) to let a teacher file be unpickled; an environment variable, so
+# that it reaches the runs a sweep starts in other processes.
+TRUST_PICKLE_VARIABLE = "SNAPSHOTRL_TRUST_PICKLE"
+
+
+def trust_pickle(given: bool | None = None) -> bool:
+    """Whether the user opted in to unpickling files: ``given``, or else the environment."""
+    return os.environ.get(TRUST_PICKLE_VARIABLE, "") == "1" if given is None else bool(given)
 
 
 def count_rule(minimum: int) -> str:

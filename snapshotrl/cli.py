@@ -61,6 +61,7 @@ def _parser() -> argparse.ArgumentParser:
 
     teacher_source = "builtin, a model.pt, a .cleanrl_model, hf://<org>/<repo>, or an SB3 .zip"
     collect = commands.add_parser("collect", help="collect a teacher's snapshot dataset")
+    _add_trust_pickle(collect)
     collect.add_argument("--env", required=True, help="env id, e.g. Hopper-v4")
     collect.add_argument("--teacher", required=True, help=teacher_source)
     collect.add_argument("--episodes", type=_positive, default=10, help="default: %(default)s")
@@ -191,6 +192,15 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _add_trust_pickle(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="let Stable-Baselines3 unpickle a teacher zip that cannot be read safely (it runs any code "
+        "the file carries: only for files you made yourself)",
+    )
+
+
 def _add_run_arguments(parser: argparse.ArgumentParser, method: bool) -> None:
     """The flags of a run, one per RunConfig field (their defaults are RunConfig's), and --set
     for the algorithm's hyper-parameters; ``method``: S3RL's and JSRL's flags too."""
@@ -242,10 +252,11 @@ def _run_settings(args: argparse.Namespace) -> dict:
 def _collect(args: argparse.Namespace) -> None:
     import gymnasium as gym
 
-    from .dataset import collect
+    from .dataset import check_output_path, collect
     from .teachers import load_teacher
 
     gym.spec(args.env)
+    check_output_path(args.out)  # before the collecting, which a bad path would waste
     teacher = load_teacher(args.teacher, env_id=args.env)
     env = gym.make(args.env)
     teacher.check_env(env)
@@ -486,7 +497,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         _parser().print_help()
         return 0
+    from .checks import TRUST_PICKLE_VARIABLE
     from .errors import MissingDependencyError, SnapshotError
+
+    if getattr(args, "trust_pickle", False):  # the environment reaches sweep workers too
+        os.environ[TRUST_PICKLE_VARIABLE] = "1"
 
     warnings.filterwarnings("ignore", message=".*is out of date.*")  # -v4 ids are the paper's
     try:
@@ -524,6 +539,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         with contextlib.suppress(OSError, ValueError):
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141  # what a shell reports for a command killed by SIGPIPE
+    except OSError as error:  # a full disk, a read-only folder, a path that is a file: one line
+        print(f"snapshotrl: error: {error}", file=sys.stderr)
+        return 2
     except Exception as error:  # gymnasium's unknown-env errors and the like: one line, no trace
         if type(error).__module__.startswith("gymnasium"):
             print(f"snapshotrl: error: {error}", file=sys.stderr)

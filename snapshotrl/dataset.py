@@ -37,7 +37,7 @@ from .checks import check_count
 from .errors import DatasetFileError, SnapshotError
 from .snapshot import EnvFingerprint, Snapshot, capture, check_restorable, fingerprint, restore
 
-__all__ = ["ReplayReport", "SnapshotDataset", "collect", "verify"]
+__all__ = ["ReplayReport", "SnapshotDataset", "check_output_path", "collect", "verify"]
 
 FORMAT = "snapshotrl.SnapshotDataset"
 FORMAT_VERSION = 1
@@ -195,6 +195,10 @@ class SnapshotDataset:
         leaves a half-written dataset behind.
         """
         path = Path(path)
+        check_output_path(path)
+        _validated(
+            dict(self._arrays), self.fingerprint, self.values
+        )  # never write what load refuses
         header = {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
@@ -208,6 +212,7 @@ class SnapshotDataset:
         try:
             with os.fdopen(fd, "wb") as f:
                 np.savez_compressed(f, header=np.array(json.dumps(header)), **arrays)
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it 0600; honour the umask like open()
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):
@@ -268,6 +273,30 @@ class SnapshotDataset:
         return cls(fingerprint, arrays, values, metadata)
 
 
+MUJOCO_MAX_VALUE = 1e10  # mjMAXVAL: MuJoCo warns and resets a state beyond it
+
+
+def check_output_path(path: str | os.PathLike) -> None:
+    """Refuse, before any work, a dataset path that cannot be written: a directory, or in a
+    folder that does not exist or cannot be written to."""
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(
+            f"{path} is a directory: give the dataset file to write, e.g. {path / 'snapshots.npz'}"
+        )
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise FileNotFoundError(f"cannot write {path}: no folder {folder}")
+    if not os.access(folder, os.W_OK):
+        raise PermissionError(f"cannot write {path}: the folder {folder} is not writable")
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _validated(
     contents: dict[str, np.ndarray], fp: EnvFingerprint, values: np.ndarray | None
 ) -> dict[str, np.ndarray]:
@@ -309,11 +338,34 @@ def _validated(
         raise DatasetFileError(
             f"'values' has shape {values.shape} {values.dtype}, expected ({n},) float64"
         )
-    for name in ("states", "derived", "return_so_far"):
+    finite = [
+        "states",
+        "derived",
+        "return_so_far",
+        "episode_returns",
+    ]  # stats_returns: NaN = no stats
+    if arrays["observations"].dtype.kind == "f":
+        finite.append("observations")
+    for name in finite:
         if not np.isfinite(arrays[name]).all():
             raise DatasetFileError(f"'{name}' holds NaN or infinite numbers")
     if values is not None and not np.isfinite(values).all():
         raise DatasetFileError("'values' holds NaN or infinite numbers")
+    if np.isinf(arrays["stats_returns"]).any():
+        raise DatasetFileError("'stats_returns' holds infinite numbers")
+    if fp.simulator == "mujoco" and np.abs(arrays["states"]).max(initial=0.0) > MUJOCO_MAX_VALUE:
+        # MuJoCo itself calls a simulation with such numbers unstable (and resets it).
+        raise DatasetFileError(
+            f"'states' holds numbers beyond {MUJOCO_MAX_VALUE:g}: an unstable simulation"
+        )
+    for name in ("elapsed_steps", "step_index", "episode_lengths"):  # stats_lengths: -1 = no stats
+        if arrays[name].min(initial=0) < 0:
+            raise DatasetFileError(f"'{name}' holds negative counts")
+    limit = fp.max_episode_steps
+    if limit is not None and arrays["elapsed_steps"].max(initial=0) >= limit:
+        raise DatasetFileError(
+            f"'elapsed_steps' reaches the time limit ({limit}): no step could follow"
+        )
     episodes = arrays["episode_index"]
     if n and (episodes.min() < 0 or episodes.max() >= n_episodes):
         raise DatasetFileError("'episode_index' refers to episodes the file does not have")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -128,6 +130,48 @@ def run(
         raise FileExistsError(
             f"{run_dir} already holds a run; pass --resume to continue it or choose another --out"
         )
+    _check_can_start(config, algo, run_dir)
+    created = not run_dir.exists()
+    lock = files.lock()  # before anything is written into it
+    try:
+        dataset, policy = _sources(config, method, teacher, snapshots, files, resume)
+        train(config, dataset, resume=resume, teacher=policy)
+    except BaseException:
+        if created and not files.exists():  # a start that failed leaves nothing behind
+            shutil.rmtree(run_dir, ignore_errors=True)
+        raise
+    finally:
+        if lock is not None:
+            lock.close()
+    return run_dir
+
+
+def _check_can_start(config: Any, algo: str, run_dir: Path) -> None:
+    """Everything about a run that can be checked before its directory is touched."""
+    from .algos.envs import check_device, require_box_actions
+
+    with gym.make(config.env_id, **config.env_kwargs) as env:
+        require_box_actions(env, algo)
+    check_device(config.device)
+    for folder in (run_dir, *run_dir.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise NotADirectoryError(f"cannot put a run in {run_dir}: {folder} is a file")
+            if not os.access(folder, os.W_OK):
+                raise PermissionError(f"cannot put a run in {run_dir}: {folder} is not writable")
+            break
+
+
+def _sources(
+    config: Any,
+    method: dict[str, Any] | None,
+    teacher: str | None,
+    snapshots: str | None,
+    files: RunDir,
+    resume: bool,
+) -> tuple[SnapshotDataset | None, Any]:
+    """The run's dataset and (jsrl) the teacher's policy, checked; sources.json written."""
+    run_dir = files.root
     uses_teacher = method is not None and (method.get("jump_start") or method.get("snapshots"))
     kept = files.read_sources()
     # A dataset (given now, or when the run started) stands in for the teacher: then the
@@ -163,5 +207,4 @@ def run(
     if method is not None and (dataset is not None or policy is not None) and not (resume and kept):
         # a resume keeps what the run started from
         files.write_sources(sources_record(config.env_id, teacher, snapshots, dataset))
-    train(config, dataset, resume=resume, teacher=policy)
-    return run_dir
+    return dataset, policy

@@ -19,6 +19,8 @@ import numpy as np
 
 from .checks import check_count
 
+MAX_VALUE = 1e150  # the largest |value| kmeans_1d takes: sums of squares stay finite
+
 __all__ = ["ClusterSampler", "UniformSampler", "kmeans_1d", "within_cluster_sse"]
 
 
@@ -45,6 +47,11 @@ def kmeans_1d(values: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     level of the recursion.
     """
     k = check_count("k", k, 1)
+    if np.abs(np.asarray(values, dtype=np.float64)).max(initial=0.0) > MAX_VALUE:
+        # Squared distances of such numbers overflow to inf, and the clusters would be garbage.
+        raise ValueError(
+            f"values beyond {MAX_VALUE:g} cannot be clustered (their squares overflow)"
+        )
     values = np.asarray(values, dtype=np.float64).reshape(-1)
     if values.size == 0:
         raise ValueError("cannot cluster an empty array of values")

@@ -74,6 +74,7 @@ __all__ = [
     "capture",
     "check_restorable",
     "fingerprint",
+    "observe",
     "register_stateless_wrapper",
     "restore",
     "time_limit",
@@ -413,6 +414,12 @@ def check_restorable(env: gym.Env, fp: EnvFingerprint) -> None:
     """Raise :class:`~snapshotrl.SnapshotMismatchError`, listing every difference, unless
     snapshots with fingerprint ``fp`` can be restored into ``env``."""
     _adapter(env).check(fp)
+
+
+def observe(env: gym.Env) -> Any:
+    """The observation ``env``'s current simulator state gives, computed afresh (through any
+    stateless observation wrappers): what a restored snapshot's stored observation must be."""
+    return _adapter(env).observation()
 
 
 def time_limit(env: gym.Env) -> TimeLimit | None:

@@ -136,6 +136,8 @@ def _as_list(value: Any) -> list[Any]:
 def _slug(value: Any) -> str:
     """A setting's value as a piece of a directory name; a teacher file by its name (and its
     folder's, for the usual model.pt / best_model.pt)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return str(value)  # with its sign: learning_rate-1 is not learning_rate1
     text = str(value)
     if isinstance(value, str) and (
         "/" in value or value.endswith((".pt", ".zip", ".cleanrl_model", ".npz"))
@@ -444,9 +446,28 @@ def preflight(cell: Cell, checked: dict[tuple[str, str], str | None] | None = No
             except TeacherError as error:
                 checked[key] = f"teacher: {error}"
         problem = checked[key]
-    if problem is None and cell.snapshots is not None and not Path(cell.snapshots).is_file():
-        problem = f"no snapshot file at {cell.snapshots}"
+    if problem is None and cell.snapshots is not None:
+        problem = _snapshots_problem(cell.snapshots, env_id, cell.settings.get("env_kwargs") or {})
     return problem
+
+
+def _snapshots_problem(path: str, env_id: str, env_kwargs: dict[str, Any]) -> str | None:
+    """Why a sweep cell's dataset file would be refused by its run (missing, damaged, for
+    another env), or None."""
+    import gymnasium as gym
+
+    from .dataset import SnapshotDataset
+    from .errors import SnapshotError
+
+    if not Path(path).is_file():
+        return f"no snapshot file at {path}"
+    try:
+        dataset = SnapshotDataset.load(path)
+        with gym.make(env_id, **env_kwargs) as env:
+            dataset.check_compatible(env)  # the check the run makes: env id, kwargs, versions
+    except SnapshotError as error:  # DatasetFileError, SnapshotMismatchError, UnsupportedEnvError
+        return f"snapshots {path}: " + " ".join(str(error).split())
+    return None
 
 
 def run_cell(cell: Cell, out: str) -> dict[str, Any]:

@@ -12,8 +12,10 @@ Sources ``load_teacher`` understands:
   state dicts), from a path or from the Hugging Face hub as ``hf://<org>/<repo>`` (e.g.
   ``hf://cleanrl/Hopper-v4-td3_continuous_action-seed1``); always read with
   ``torch.load(weights_only=True)``, so the file cannot run code;
-* a Stable-Baselines3 ``.zip`` (TD3, SAC or PPO), read by Stable-Baselines3's own loader
-  (which unpickles parts of the file: load only zips you trust). A model trained inside
+* a Stable-Baselines3 ``.zip`` (TD3, SAC or PPO ``MlpPolicy``), read without unpickling
+  (:mod:`snapshotrl.sb3_teacher`): the weights with ``torch.load(weights_only=True)``, the
+  spaces from the env. Other zips are refused unless the user opts in to SB3's own loader,
+  which unpickles the file (``--trust-pickle``). A model trained inside
   ``VecNormalize`` needs its normalisation statistics, which live in a separate file that is
   not read here: such a teacher would act on unnormalised observations. Export it without
   ``VecNormalize``, or use our PPO, which saves its statistics in the model.
@@ -36,6 +38,8 @@ import numpy as np
 import torch
 
 from .builtin import BUILTIN_ENVS, builtin_teachers  # noqa: F401 (part of this module's API)
+from .checks import TRUST_PICKLE_VARIABLE
+from .checks import trust_pickle as trust_pickle_given
 from .errors import SnapshotError
 from .runs import RunDir
 
@@ -222,29 +226,78 @@ def _load_cleanrl(path: Path, env_id: str | None) -> Teacher:
     )
 
 
-def _load_sb3(path: Path, env_id: str | None) -> Teacher:
+def _load_sb3(path: Path, env_id: str | None, trust_pickle: bool | None = None) -> Teacher:
+    from . import sb3_teacher
+
+    if env_id is None:
+        raise TeacherError(
+            f"{path}: a Stable-Baselines3 zip is read with the env's spaces: give its env id"
+        )
+    try:
+        algo, state, activation = sb3_teacher.read(path)
+    except sb3_teacher.NotUnderstood as why:
+        if not trust_pickle_given(trust_pickle):
+            raise TeacherError(
+                f"{path}: {why}, so it can only be read by unpickling it, which runs any code the file "
+                f"carries; if you made this file yourself, pass --trust-pickle (or set {TRUST_PICKLE_VARIABLE}=1)"
+            ) from None
+        return _load_sb3_trusted(path, env_id)
+    except ValueError as error:
+        raise TeacherError(
+            f"{path} is {error}" if str(error).startswith("not ") else f"{path}: {error}"
+        ) from None
+    env = gym.make(env_id)
+    space = env.action_space
+    if not isinstance(space, gym.spaces.Box):
+        raise TeacherError(
+            f"{path}: only continuous (Box) action spaces are supported, {env_id} has {space}"
+        )
+    act, value_of = sb3_teacher.networks(algo, state, activation, space.low, space.high)
+    obs_dim = int(np.prod(env.observation_space.shape))
+    act_dim = int(np.prod(space.shape))
+    first = state["actor.mu.0.weight" if algo == "td3" else "actor.latent_pi.0.weight" if algo == "sac"
+                 else "mlp_extractor.policy_net.0.weight"]  # fmt: skip
+    if first.shape[1] != obs_dim:
+        raise TeacherError(f"{path} takes {first.shape[1]} observations, {env_id} has {obs_dim}")
+
+    def tensor(obs: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(1, -1))
+
+    @torch.no_grad()
+    def policy(obs: np.ndarray) -> np.ndarray:
+        return act(tensor(obs))[0].numpy().reshape(space.shape)
+
+    @torch.no_grad()
+    def value(obs: np.ndarray) -> float:
+        return float(value_of(tensor(obs))[0, 0])
+
+    return Teacher(env_id, algo, obs_dim, act_dim, policy, value, str(path))
+
+
+def _load_sb3_trusted(path: Path, env_id: str) -> Teacher:
+    """SB3's own loader, which unpickles the file: only with the user's opt-in."""
     try:
         import stable_baselines3 as sb3
     except ImportError:
         raise TeacherError(
-            "loading a Stable-Baselines3 .zip needs stable-baselines3 installed"
+            "loading this Stable-Baselines3 .zip needs stable-baselines3 installed"
         ) from None
     import zipfile
 
     try:
         with zipfile.ZipFile(path) as archive:
-            data = json.loads(archive.read("data"))
-        name = str(
-            data.get("policy_class", {}).get("__module__", "")
-        )  # e.g. stable_baselines3.td3.policies
+            module = str(
+                json.loads(archive.read("data")).get("policy_class", {}).get("__module__", "")
+            )
     except Exception as error:
         raise TeacherError(f"{path} is not a readable Stable-Baselines3 model ({error})") from None
     kind = next(
-        (k for k in ("td3", "sac", "ppo") if f".{k}." in name or name.endswith(f".{k}")), None
+        (k for k in ("td3", "sac", "ppo") if f".{k}." in module),
+        "ppo" if "common" in module else None,
     )
     if kind is None:
         raise TeacherError(
-            f"{path}: only TD3, SAC and PPO Stable-Baselines3 models are supported ({name})"
+            f"{path}: only TD3, SAC and PPO Stable-Baselines3 models are supported ({module})"
         )
     model = getattr(sb3, kind.upper()).load(path, device="cpu")
     policy_net = model.policy
@@ -297,8 +350,15 @@ def _env_from_repo(source: str) -> str | None:
     return "-".join(parts[:2]) if len(parts) >= 2 and parts[1].startswith("v") else None
 
 
-def load_teacher(source: str | os.PathLike, env_id: str | None = None) -> Teacher:
+def load_teacher(
+    source: str | os.PathLike, env_id: str | None = None, trust_pickle: bool | None = None
+) -> Teacher:
     """A teacher from ``builtin``, our ``model.pt``, a CleanRL file or ``hf://`` repo, or an SB3 zip.
+
+    No file is unpickled: our models and CleanRL's are read with ``torch.load(weights_only=True)``
+    and SB3 zips as :mod:`snapshotrl.sb3_teacher` says. An SB3 zip that cannot be read that way
+    is refused unless ``trust_pickle`` (default: the ``SNAPSHOTRL_TRUST_PICKLE=1`` environment
+    variable) lets SB3's own loader unpickle it.
 
     Raises:
         TeacherError: unknown source, unreadable file, or (with ``env_id``) a teacher for another env.
@@ -319,7 +379,7 @@ def load_teacher(source: str | os.PathLike, env_id: str | None = None) -> Teache
         if not path.is_file():
             raise TeacherError(f"no teacher file at {path}")
         if path.suffix == ".zip":
-            teacher = _load_sb3(path, env_id)
+            teacher = _load_sb3(path, env_id, trust_pickle)
         elif path.suffix == ".cleanrl_model":
             teacher = _load_cleanrl(path, env_id)
         else:

@@ -16,8 +16,9 @@ import numpy as np
 
 from .checks import check_count
 from .dataset import SnapshotDataset
+from .errors import DatasetFileError
 from .sampling import ClusterSampler, UniformSampler, kmeans_1d
-from .snapshot import restore, time_limit
+from .snapshot import observe, restore, time_limit
 
 __all__ = [
     "ABLATION",
@@ -112,6 +113,20 @@ class PhaseEpisode:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.steps, self.total = int(state["episode_steps"]), float(state["episode_return"])
+
+
+def _check_consistent(stored: Any, recomputed: Any, index: int) -> None:
+    """Refuse a snapshot whose stored observation is not what its state gives: an altered or
+    damaged dataset (its arrays may each be well-formed), found on its first use."""
+    if not isinstance(stored, np.ndarray) or not isinstance(recomputed, np.ndarray):
+        return  # dict or tuple observations: nothing cheap to compare
+    if stored.shape != recomputed.shape or not np.allclose(
+        stored, recomputed, rtol=1e-6, atol=1e-6
+    ):
+        raise DatasetFileError(
+            f"snapshot {index} of the dataset does not hold together: its stored observation is not "
+            "what its simulator state gives (a damaged or altered file); collect the dataset again"
+        )
 
 
 class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -293,6 +308,7 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs, info = restore(
             self.env, self.dataset[index], restore_rng=False, restore_statistics=False
         )
+        _check_consistent(obs, observe(self.env), index)
         limit = time_limit(self.env)
         if self.truncate is not None and limit is not None:  # leave room for T steps
             room = max(limit._max_episode_steps - self.truncate, 0)

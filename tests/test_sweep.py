@@ -158,10 +158,23 @@ def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(
     from snapshotrl.algos import evaluation
 
     out = tmp_path / "runs"
-    broken = (
-        tmp_path / "broken.npz"
-    )  # there (so the sweep starts it), but no snapshot file: the run fails
-    broken.write_bytes(b"not a snapshot dataset")
+    # A dataset that passes every check the sweep makes before it starts (a readable file, for
+    # this env), but whose observations were altered: its run fails at its first snapshot start.
+    import gymnasium as gym
+
+    import snapshotrl
+    from snapshotrl.demo import LinearPolicy
+
+    env = gym.make("Hopper-v4")
+    good = snapshotrl.collect(
+        env, LinearPolicy(env, seed=0), episodes=1, every=20, value_fn=lambda o: float(o[0])
+    )
+    good.save(tmp_path / "good.npz")
+    broken = tmp_path / "broken.npz"
+    with np.load(tmp_path / "good.npz", allow_pickle=False) as archive:
+        contents = {name: archive[name] for name in archive.files}
+    contents["observations"] = contents["observations"] + 0.5
+    np.savez_compressed(broken, **contents)
     spec = {
         "env": "Hopper-v4",
         "method": ["baseline", "s3rl"],
@@ -200,7 +213,7 @@ def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(
     assert sorted(result.done) == sorted(c.name for c in cells[:2])
     assert (
         list(result.failed) == [cells[2].name]
-        and "not a readable snapshot dataset" in result.failed[cells[2].name]
+        and "does not hold together" in result.failed[cells[2].name]
     )
     after = rows(out / baseline.name / "evaluations.csv")
     assert [r["step"] for r in after] == ["0", "300", "600"]
@@ -233,7 +246,8 @@ def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(
     listing = capsys.readouterr().out
     assert f"done     Hopper-v4__td3__baseline__seed1__{small}\n" in listing
     assert (
-        f"new      Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20__snapshots-broken" in listing
+        # it got as far as its first snapshot start: a run on disk, to resume once its data is fixed
+        f"started  Hopper-v4__td3__s3rl__seed1__{small}__phase300__T20__snapshots-broken" in listing
     )
     assert main(argv) == 1
     printed = capsys.readouterr().out
@@ -330,8 +344,14 @@ def test_a_run_from_another_teacher_or_dataset_is_a_conflict_not_done(tmp_path, 
 def test_a_dataset_needs_no_built_in_teacher(tmp_path):
     """With snapshots given, the teacher is the dataset's business: an env without a built-in
     teacher can be swept (unless a teacher is asked for)."""
+    import gymnasium as gym
+
+    import snapshotrl
+
     dataset = tmp_path / "pendulum.npz"
-    dataset.write_bytes(b"checked by the run, not here")
+    snapshotrl.collect(
+        gym.make("Pendulum-v1"), lambda o: np.zeros(1), episodes=1, every=50, value_fn=lambda o: 0.0
+    ).save(dataset)
     (cell,) = grid({"env": "Pendulum-v1", "method": "s3rl", "snapshots": str(dataset)})
     assert cell.teacher is None and preflight(cell) is None
     (asked,) = grid(

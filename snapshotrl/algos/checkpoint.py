@@ -28,8 +28,12 @@ def save_atomic(obj: Any, path: str | os.PathLike) -> None:
     """``torch.save`` that replaces ``path`` in one step: a kill never leaves half a file."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:  # a full disk, say: the old file stays, and no half-written one beside it
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def env_state(env: gym.Env, obs: np.ndarray) -> dict[str, Any]:

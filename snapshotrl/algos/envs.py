@@ -54,6 +54,31 @@ def make_train_env(
     )
 
 
+def require_box_actions(env: gym.Env, algo: str) -> None:
+    """TD3, SAC and PPO here act in continuous (Box) action spaces: refuse others in one line."""
+    if not isinstance(env.action_space, gym.spaces.Box):
+        raise ValueError(
+            f"{algo} needs a continuous (Box) action space; {env.spec.id if env.spec else env} has "
+            f"{env.action_space}"
+        )
+
+
+def check_device(device: str) -> None:
+    """Refuse a torch device this machine does not have, before a run's files exist."""
+    import torch
+
+    try:
+        kind = torch.device(device).type
+    except RuntimeError:
+        raise ValueError(
+            f"device {device!r} is not a torch device (cpu, cuda, cuda:1, ...)"
+        ) from None
+    if kind == "cuda" and not torch.cuda.is_available():
+        raise ValueError(
+            f"device {device!r}: this torch ({torch.__version__}) sees no CUDA GPU; use --device cpu"
+        )
+
+
 def method_wrapper(env: gym.Env) -> SnapshotReset | JumpStart | None:
     """The method's wrapper of a training env, if it has one."""
     return env if isinstance(env, METHOD_WRAPPERS) else None

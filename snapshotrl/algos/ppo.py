@@ -20,7 +20,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn as nn
@@ -272,7 +271,7 @@ def train(
 
     env = envs.make_train_env(config, dataset, teacher)
     space = env.action_space
-    assert isinstance(space, gym.spaces.Box), "PPO here needs a continuous (Box) action space"
+    envs.require_box_actions(env, "ppo")
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))
     low, high = space.low, space.high
     batch_size = config.num_steps

@@ -15,7 +15,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn as nn
@@ -186,7 +185,7 @@ def train(
 
     env = envs.make_train_env(config, dataset, teacher)
     space = env.action_space
-    assert isinstance(space, gym.spaces.Box), "SAC needs a continuous (Box) action space"
+    envs.require_box_actions(env, "sac")
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))
     low, high = space.low.astype(np.float32), space.high.astype(np.float32)
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn as nn
@@ -140,7 +139,7 @@ def train(
 
     env = envs.make_train_env(config, dataset, teacher)
     space = env.action_space
-    assert isinstance(space, gym.spaces.Box), "TD3 needs a continuous (Box) action space"
+    envs.require_box_actions(env, "td3")
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(space.shape))
     low, high = space.low.astype(np.float32), space.high.astype(np.float32)
 

@@ -369,7 +369,7 @@ def _teacher_train(args: argparse.Namespace) -> None:
 
     import torch
 
-    from .experiment import algorithm, make_config
+    from .experiment import algorithm, check_can_start, make_config
     from .teachers import export_checkpoint, load_teacher, write_card
 
     _, train = algorithm(args.algo)
@@ -377,6 +377,8 @@ def _teacher_train(args: argparse.Namespace) -> None:
     if args.init_from:
         settings["init_from"] = args.init_from
     config = make_config(args.algo, settings)
+    if not args.resume:
+        check_can_start(config, args.algo, Path(args.out))  # before its directory is touched
     model = train(config, None, resume=args.resume)
     if args.best:
         model = export_checkpoint(args.out, Path(args.out) / "teacher.pt", best=True)

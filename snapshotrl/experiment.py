@@ -130,7 +130,7 @@ def run(
         raise FileExistsError(
             f"{run_dir} already holds a run; pass --resume to continue it or choose another --out"
         )
-    _check_can_start(config, algo, run_dir)
+    check_can_start(config, algo, run_dir)
     created = not run_dir.exists()
     lock = files.lock()  # before anything is written into it
     try:
@@ -146,7 +146,7 @@ def run(
     return run_dir
 
 
-def _check_can_start(config: Any, algo: str, run_dir: Path) -> None:
+def check_can_start(config: Any, algo: str, run_dir: Path) -> None:
     """Everything about a run that can be checked before its directory is touched."""
     from .algos.envs import check_device, require_box_actions
 

@@ -4,7 +4,9 @@
 # PyTorch (used by the tests' Stable-Baselines3 checks, and by training): a plain
 # `pip install torch` on Linux fetches a multi-GB CUDA build. So before anything else we take,
 # in order: a wheel already on this machine's pip find-links (no download), the CPU build from
-# PyTorch's own index when there is no NVIDIA GPU on Linux, or else PyPI's default build.
+# PyTorch's own index when there is no NVIDIA GPU on Linux, or else the default build from pip's
+# configured index. torch alone, without its dependencies: the next step brings those from pip's
+# configured index, with everything else.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -20,8 +22,7 @@ $(STAMP): pyproject.toml constraints.txt
 	@$(BIN)/python -c "import torch" 2>/dev/null \
 	  || $(PIP) install --quiet --no-index --no-deps "torch==$(TORCH)" 2>/dev/null \
 	  || { [ "$$(uname -s)" = Linux ] && ! command -v nvidia-smi >/dev/null 2>&1 \
-	       && $(PIP) install --quiet "torch==$(TORCH)" --index-url https://download.pytorch.org/whl/cpu \
-	            --extra-index-url https://pypi.org/simple; } \
+	       && $(PIP) install --quiet --no-deps "torch==$(TORCH)" --index-url https://download.pytorch.org/whl/cpu; } \
 	  || true  # otherwise the next line takes PyPI's build
 	$(PIP) install --quiet -c constraints.txt -e ".[test]"
 	@touch $(STAMP)

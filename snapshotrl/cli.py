@@ -541,6 +541,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         with contextlib.suppress(OSError, ValueError):
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141  # what a shell reports for a command killed by SIGPIPE
+    except ModuleNotFoundError as error:  # a core-only install: say which extra brings it
+        if error.name not in (
+            "torch",
+            "tqdm",
+            "tensorboard",
+            "matplotlib",
+            "ray",
+            "rliable",
+            "scipy",
+        ):
+            raise
+        extra = "experiments" if error.name in ("ray", "rliable", "scipy") else "train"
+        print(
+            f"snapshotrl: error: {args.command} needs {error.name}, which this install lacks: "
+            f"pip install 'snapshotrl[{extra}]' (the README's Install section: a CPU build of torch "
+            "first on a machine without a GPU)",
+            file=sys.stderr,
+        )
+        return 2
     except OSError as error:  # a full disk, a read-only folder, a path that is a file: one line
         print(f"snapshotrl: error: {error}", file=sys.stderr)
         return 2

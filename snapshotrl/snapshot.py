@@ -259,6 +259,7 @@ class _EnvAdapter:
         self.episode_stats: RecordEpisodeStatistics | None = None
         self.order_enforcing: list[OrderEnforcing] = []
         self.env_checkers: list[PassiveEnvChecker] = []
+        self.monitors: list[gym.Wrapper] = []  # Stable-Baselines3's Monitor: episode statistics too
         observation_wrappers: list[gym.ObservationWrapper] = []
         layer = env
         while isinstance(layer, gym.Wrapper):
@@ -272,6 +273,8 @@ class _EnvAdapter:
                 self.order_enforcing.append(layer)
             elif kind is PassiveEnvChecker:
                 self.env_checkers.append(layer)
+            elif _is_sb3_monitor(kind):
+                self.monitors.append(layer)
             elif kind in _STATELESS_WRAPPERS:
                 if isinstance(layer, gym.ObservationWrapper):
                     observation_wrappers.insert(0, layer)  # applied inner to outer
@@ -330,6 +333,11 @@ def _adapter(env: gym.Env) -> _EnvAdapter:
         adapter = _EnvAdapter(env)
         setattr(env, _ATTRIBUTE, adapter)
     return adapter
+
+
+def _is_sb3_monitor(kind: type) -> bool:
+    """Stable-Baselines3's ``Monitor`` (told by name: SB3 need not be installed)."""
+    return kind.__name__ == "Monitor" and kind.__module__ == "stable_baselines3.common.monitor"
 
 
 def _env_name(env: gym.Env) -> str:
@@ -449,6 +457,12 @@ def capture(env: gym.Env, *, observation: Any = None) -> Snapshot:
     obs = adapter.observation() if observation is None else observation
     stats = adapter.episode_stats
     time_limit = adapter.time_limit
+    if stats is None and adapter.monitors:  # SB3's Monitor keeps the episode's rewards
+        rewards = adapter.monitors[0].rewards
+        episode_return, episode_length = float(sum(rewards)), len(rewards)
+    else:
+        episode_return = math.nan if stats is None else float(stats.episode_returns)
+        episode_length = -1 if stats is None else int(stats.episode_lengths)
     return Snapshot(  # positional: measurably cheaper than keywords on this hot path
         adapter.fingerprint,
         state,
@@ -456,8 +470,8 @@ def capture(env: gym.Env, *, observation: Any = None) -> Snapshot:
         np.array(obs),  # a copy: envs may reuse their buffers
         -1 if time_limit is None else int(time_limit._elapsed_steps or 0),
         adapter.rng().get(),
-        math.nan if stats is None else float(stats.episode_returns),
-        -1 if stats is None else int(stats.episode_lengths),
+        episode_return,
+        episode_length,
     )
 
 
@@ -469,9 +483,9 @@ def restore(
     ``env`` may be fresh (never reset) or mid-episode; afterwards it steps exactly as the
     captured env would have. ``restore_rng=False`` keeps ``env``'s own ``np_random``, so its
     later resets differ from the captured env's (useful when many episodes start from one
-    snapshot). ``RecordEpisodeStatistics`` takes the snapshot's running return and length (or
-    starts from zero if the captured env had none, or with ``restore_statistics=False``); its
-    clock starts at the restore.
+    snapshot). ``RecordEpisodeStatistics`` (and Stable-Baselines3's ``Monitor``) takes the
+    snapshot's running return and length (or starts from zero if the captured env had none, or
+    with ``restore_statistics=False``); its clock starts at the restore.
 
     Raises:
         SnapshotMismatchError: ``env`` differs from the captured env (id, kwargs, time limit,
@@ -491,6 +505,13 @@ def restore(
         stats.episode_returns = snap.episode_return if tracked else 0.0
         stats.episode_lengths = snap.episode_length if tracked else 0
         stats.episode_start_time = time.perf_counter()
+    for monitor in adapter.monitors:
+        tracked = restore_statistics and snap.episode_length > 0
+        # The running sum and count are what Monitor reports at the episode's end.
+        monitor.rewards = (
+            [snap.episode_return] + [0.0] * (snap.episode_length - 1) if tracked else []
+        )
+        monitor.needs_reset = False
     if restore_rng:
         adapter.rng().set(snap.rng_state)
     obs, info = snap.observation.copy(), {}

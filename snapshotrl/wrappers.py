@@ -8,6 +8,8 @@ Trajectory Truncation); after the phase the wrapper steps aside (weaning).
 
 from __future__ import annotations
 
+import sys
+import warnings
 from collections.abc import Callable
 from typing import Any, NamedTuple, SupportsFloat
 
@@ -28,6 +30,7 @@ __all__ = [
     "SnapshotReset",
     "make_vector_env",
     "method_settings",
+    "phase_shares",
 ]
 
 # The methods of the paper's ablation, by the names used everywhere (CLI, files, plots) ...
@@ -113,6 +116,24 @@ class PhaseEpisode:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.steps, self.total = int(state["episode_steps"]), float(state["episode_return"])
+
+
+def _warn_if_counted_outside(caller: Any) -> None:
+    """Warn (once per wrapper) when an episode-statistics wrapper sits *outside* SnapshotReset:
+    it would count the short phase episodes as if they were real (SB3 puts its ``Monitor``
+    around a plain env it is given)."""
+    outer = type(caller.f_locals.get("self", None)) if caller is not None else type(None)
+    counts = outer is gym.wrappers.RecordEpisodeStatistics or (
+        outer.__name__ == "Monitor" and outer.__module__ == "stable_baselines3.common.monitor"
+    )
+    if counts:
+        warnings.warn(
+            f"{outer.__name__} is outside SnapshotReset, so it counts the short snapshot-phase "
+            "episodes as real ones (SB3's ep_rew_mean mixes them in). Put it inside: "
+            "SnapshotReset(Monitor(gym.make(...)), ds), or build the envs with "
+            "snapshotrl.sb3.make_vec_env(...)",
+            stacklevel=3,
+        )
 
 
 def _check_consistent(stored: Any, recomputed: Any, index: int) -> None:
@@ -248,6 +269,7 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.total_steps = 0  # steps taken through this wrapper
         self.starts: list[EpisodeStart] = []
         self._episode = PhaseEpisode()
+        self._caller_checked = False  # whether the first reset's caller was looked at
         self._phase_episode = False  # started in the phase, from a snapshot or to be truncated
         self._snapshot = -1  # dataset index this episode started from, or -1
 
@@ -290,6 +312,9 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict]:
+        if not self._caller_checked:
+            self._caller_checked = True
+            _warn_if_counted_outside(sys._getframe(1))
         self._episode.start()
         in_phase = self.in_phase
         self._phase_episode = in_phase and (self.dataset is not None or self.truncate is not None)
@@ -486,12 +511,28 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, reward, terminated, truncated, info
 
 
+def phase_shares(phase_steps: int, num_envs: int) -> list[int]:
+    """How ``num_envs`` sub-envs split a phase of ``phase_steps`` steps between them: equal
+    shares, the first ``phase_steps % num_envs`` one step more, so that together they take
+    exactly ``phase_steps``.
+
+    >>> phase_shares(10, 4)
+    [3, 3, 2, 2]
+    """
+    check_count("num_envs", num_envs, 1)
+    check_count("phase_steps", phase_steps, 0)
+    return [
+        phase_steps // num_envs + (1 if i < phase_steps % num_envs else 0) for i in range(num_envs)
+    ]
+
+
 def make_vector_env(
     make_env: Callable[[], gym.Env] | str,
     num_envs: int,
     dataset: SnapshotDataset | None,
     *,
     vectorization: str = "sync",
+    vectorization_mode: str | None = None,
     autoreset_mode: str | gym.vector.AutoresetMode = gym.vector.AutoresetMode.NEXT_STEP,
     phase_steps: int = 100_000,
     seed: int | None = None,
@@ -507,20 +548,22 @@ def make_vector_env(
 
     Args:
         make_env: an env id, or a function that builds the (unwrapped by SnapshotReset) env.
-        vectorization: ``"sync"`` (SyncVectorEnv) or ``"async"`` (AsyncVectorEnv).
+        vectorization: ``"sync"`` (SyncVectorEnv) or ``"async"`` (AsyncVectorEnv);
+            ``vectorization_mode`` is the same, by the name ``gym.make_vec`` gives it.
         wrapper_kwargs: ``clusters``, ``truncate``, as for :class:`SnapshotReset`.
     """
-    check_count("num_envs", num_envs, 1)
-    check_count("phase_steps", phase_steps, 0)
+    if vectorization_mode is not None:  # Gymnasium's own name for it (gym.make_vec)
+        vectorization = str(getattr(vectorization_mode, "value", vectorization_mode))
     if vectorization not in ("sync", "async"):
         raise ValueError(f"vectorization must be 'sync' or 'async', got {vectorization!r}")
     build = (lambda: gym.make(make_env)) if isinstance(make_env, str) else make_env
 
+    shares = phase_shares(phase_steps, num_envs)
+
     def sub_env(i: int) -> Callable[[], gym.Env]:
-        share = phase_steps // num_envs + (1 if i < phase_steps % num_envs else 0)
         sub_seed = None if seed is None else seed + i
         return lambda: SnapshotReset(
-            build(), dataset, phase_steps=share, seed=sub_seed, **wrapper_kwargs
+            build(), dataset, phase_steps=shares[i], seed=sub_seed, **wrapper_kwargs
         )
 
     vector_cls = gym.vector.SyncVectorEnv if vectorization == "sync" else gym.vector.AsyncVectorEnv

@@ -145,3 +145,32 @@ def test_a_broken_pipe_that_is_not_stdout_is_an_error(monkeypatch):
     monkeypatch.setattr(cli, "_stdout_reader_left", lambda: False)
     with pytest.raises(BrokenPipeError):
         main(["sweep", "--env", "Hopper-v4", "--dry-run"])
+
+
+def test_a_core_only_install_names_the_extra_it_lacks(tmp_path):
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.modules['torch'] = None\n"
+        "from snapshotrl.cli import main\n"
+        f"sys.exit(main(['collect', '--env', 'Hopper-v4', '--teacher', 'builtin', '--out', {str(tmp_path / 'x.npz')!r}]))"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 2 and "pip install 'snapshotrl[train]'" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_make_vector_env_takes_gymnasiums_name_for_the_mode():
+    import gymnasium as gym
+    import numpy as np
+
+    import snapshotrl
+
+    ds = snapshotrl.collect("Pendulum-v1", lambda o: np.zeros(1), episodes=1, every=50)
+    venv = snapshotrl.make_vector_env(
+        "Pendulum-v1", 2, ds, vectorization_mode="sync", clusters=None
+    )
+    assert isinstance(venv, gym.vector.SyncVectorEnv)

@@ -13,11 +13,15 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 @pytest.mark.parametrize(
     ("script", "extra"),
-    [("cleanrl_td3.py", ["--learning-starts", "200"]), ("sb3_td3.py", [])],
+    [
+        ("cleanrl_td3.py", ["--learning-starts", "200"]),
+        ("sb3_td3.py", []),
+        ("sb3_vec_env.py", ["--algo", "SAC", "--n-envs", "2"]),
+    ],
 )
 def test_example_runs(tmp_path, script, extra):
     pytest.importorskip("torch")
-    if script == "sb3_td3.py":
+    if script.startswith("sb3_"):
         pytest.importorskip("stable_baselines3")
     result = subprocess.run(
         [sys.executable, str(EXAMPLES / script), "--steps", "500", "--phase-steps", "250", *extra],

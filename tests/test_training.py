@@ -469,3 +469,14 @@ def test_a_run_being_trained_cannot_be_trained_by_a_second_process(tmp_path):
         text=True,
     )
     assert third.returncode == 0, third.stderr
+
+
+def test_a_run_off_a_terminal_prints_a_progress_line_now_and_then(tmp_path, monkeypatch, capsys):
+    from snapshotrl.algos import run_files
+
+    monkeypatch.setattr(run_files.Progress, "LINE_EVERY", 0.0)  # every time it may: at once
+    td3.train(
+        td3.TD3Config(**{**TINY, "total_timesteps": 300, "progress": True}, out=str(tmp_path / "r"))
+    )
+    lines = [line for line in capsys.readouterr().err.splitlines() if "steps/s" in line]
+    assert lines and "/300 steps" in lines[-1] and "to go" in lines[-1]

@@ -120,10 +120,16 @@ class RunFiles:
 
 
 class Progress:
-    """A tqdm bar with SPS and the latest evaluation on a terminal; SPS in TensorBoard."""
+    """Progress of a run: a tqdm bar with SPS and the latest evaluation on a terminal, else (a
+    log file, a batch scheduler) a line every ``LINE_EVERY`` seconds; SPS in TensorBoard."""
+
+    LINE_EVERY = 30.0  # seconds between progress lines when stderr is not a terminal
 
     def __init__(self, total: int, initial: int, label: str, enabled: bool) -> None:
         self.initial, self.shown, self.started = initial, initial, time.perf_counter()
+        self.total, self.label = total, label
+        self.lines = enabled and not sys.stderr.isatty()
+        self.last_line = self.started
         self.bar = None
         if enabled and sys.stderr.isatty():
             try:
@@ -144,8 +150,20 @@ class Progress:
         if self.bar is not None:
             self.bar.update(steps - self.shown)
             self.bar.set_postfix(eval=f"{self.last_eval:.0f}", sps=f"{sps:.0f}", refresh=False)
+        elif self.lines and time.perf_counter() - self.last_line >= self.LINE_EVERY:
+            self.last_line = time.perf_counter()
+            print(self.line(steps, sps), file=sys.stderr, flush=True)
         self.shown = steps
         files.scalar("charts/SPS", sps, steps)
+
+    def line(self, steps: int, sps: float) -> str:
+        """``td3 s3rl Hopper-v4: 12,000/300,000 steps (4%), 110 steps/s, last evaluation 312,
+        about 44 min to go``"""
+        left = (self.total - steps) / sps / 60 if sps > 0 else float("inf")
+        return (
+            f"{self.label}: {steps:,}/{self.total:,} steps ({steps / max(self.total, 1):.0%}), {sps:.0f} steps/s, "
+            f"last evaluation {self.last_eval:.0f}, about {left:.0f} min to go"
+        )
 
     def close(self) -> None:
         if self.bar is not None:

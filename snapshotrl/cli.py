@@ -155,9 +155,7 @@ def _parser() -> argparse.ArgumentParser:
     )
 
     teacher = commands.add_parser("teacher", help="train and save teachers")
-    teacher_commands = teacher.add_subparsers(
-        dest="teacher_command", metavar="COMMAND", required=True
-    )
+    teacher_commands = teacher.add_subparsers(dest="teacher_command", metavar="COMMAND")
     teacher_train = teacher_commands.add_parser("train", help="train a teacher and write its card")
     _add_run_arguments(teacher_train, method=False)
     teacher_train.add_argument("--out", required=True, help="directory of the teacher's run")
@@ -496,8 +494,11 @@ def _stdout_reader_left() -> bool:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    if args.command is None:
-        _parser().print_help()
+    if args.command is None or (args.command == "teacher" and args.teacher_command is None):
+        parser = _parser()
+        if args.command == "teacher":  # the sub-command's own help, as for `snapshotrl` alone
+            parser.parse_args(["teacher", "--help"])
+        parser.print_help()
         return 0
     from .checks import TRUST_PICKLE_VARIABLE
     from .errors import MissingDependencyError, SnapshotError

@@ -520,11 +520,38 @@ def collect(
 
 
 def _progress_bar(total: int, label: str):
+    """A bar on a terminal; off one (a log file, a pipe), a plain line per tenth of the episodes
+    rather than a stream of carriage returns."""
+    if not sys.stderr.isatty():
+        return _Lines(total, f"collect {label}")
     try:
         from tqdm.auto import tqdm
     except ImportError:
         return None
     return tqdm(total=total, desc=f"collect {label}", unit="episode")
+
+
+class _Lines:
+    """What collect needs of a progress bar, as a line now and then."""
+
+    def __init__(self, total: int, label: str) -> None:
+        self.total, self.label, self.done, self.postfix = total, label, 0, ""
+        self.every = max(total // 10, 1)
+
+    def update(self, n: int) -> None:
+        self.done += n
+
+    def set_postfix(self, **values: Any) -> None:
+        self.postfix = ", ".join(f"{k}={v}" for k, v in values.items())
+        if self.done % self.every == 0 or self.done == self.total:
+            print(
+                f"{self.label}: {self.done}/{self.total} episodes, {self.postfix}",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    def close(self) -> None:
+        pass
 
 
 # --------------------------------------------------------------------------------------

@@ -189,10 +189,10 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
       for it, that entry is moved to ``info["phase_episode"]["inner"]``, so ``info["episode"]``
       only ever describes real episodes. Put ``RecordEpisodeStatistics`` *inside* this wrapper,
       not outside: outside, it would count phase episodes as if they were real. With
-      Stable-Baselines3, pass a ``DummyVecEnv([lambda: SnapshotReset(RecordEpisodeStatistics(
-      gym.make(...)), ds)])``: given a plain env, SB3 adds its ``Monitor`` outside the wrapper,
-      and its ``ep_rew_mean`` would then mix the short phase episodes in
-      (``examples/sb3_td3.py``).
+      Stable-Baselines3, put its ``Monitor`` inside (``SnapshotReset(Monitor(gym.make(...)),
+      ds)``) or use :func:`snapshotrl.sb3.make_vec_env`: given an env without one, SB3 adds a
+      ``Monitor`` outside the wrapper, whose ``ep_rew_mean`` would mix the short phase episodes
+      in; the first ``reset()`` warns when it comes from a statistics wrapper outside.
     * **Vector envs.** Use one wrapper per sub-env (each samples its own snapshots);
       :func:`make_vector_env` builds them and splits ``phase_steps`` over the sub-envs so that
       together they take exactly ``phase_steps`` steps in the phase.

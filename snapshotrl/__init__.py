@@ -9,8 +9,9 @@ The core (this package's top level) needs only numpy, gymnasium and mujoco (no t
 
 __version__ = "0.1.0"
 
-from .dataset import ReplayReport, SnapshotDataset, collect, verify  # noqa: E402 (needs __version__)
+from .dataset import SnapshotDataset, collect  # noqa: E402 (needs __version__)
 from .errors import DatasetFileError, SnapshotError, SnapshotMismatchError, UnsupportedEnvError
+from .replay import ReplayReport, verify
 from .snapshot import (
     EnvFingerprint,
     Snapshot,

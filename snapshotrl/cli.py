@@ -19,6 +19,8 @@ def _positive(text: str) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
+    from .algos.config import ALGORITHMS
+
     parser = argparse.ArgumentParser(
         prog="snapshotrl",
         description="Students that learn faster by starting episodes from exact snapshots of "
@@ -37,6 +39,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--env", default="Hopper-v4", help="env id (default: %(default)s)")
     demo.add_argument("--teacher", default="builtin", help="teacher (default: %(default)s)")
+    _add_trust_pickle(demo)
     demo.add_argument("--episodes", type=_positive, default=10, help="default: %(default)s")
     demo.add_argument(
         "--every", type=_positive, default=10, help="steps between snapshots (default: %(default)s)"
@@ -79,6 +82,7 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--teacher", default="builtin", help=teacher_source + " (default: %(default)s)"
     )
+    _add_trust_pickle(train)
     train.add_argument(
         "--snapshots", help="use this dataset instead of collecting one from --teacher"
     )
@@ -102,7 +106,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     sweep.add_argument("--out", help="runs go to OUT/<run name> (default: the file's out, or runs)")
     sweep.add_argument("--env", nargs="+", help="env ids")
-    sweep.add_argument("--algo", nargs="+", choices=["td3", "sac", "ppo"])
+    sweep.add_argument("--algo", nargs="+", choices=ALGORITHMS)
     sweep.add_argument("--method", nargs="+", help="methods (baseline, s3rl, jsrl, ...)")
     sweep.add_argument("--seed", nargs="+", type=int)
     sweep.add_argument("--total-timesteps", type=_positive)
@@ -123,6 +127,7 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--cpus", type=_positive, help="cores of the local Ray (default: all); one run per core"
     )
+    _add_trust_pickle(sweep)
     sweep.add_argument(
         "--dry-run", action="store_true", help="list the runs and their state, run nothing"
     )
@@ -215,6 +220,9 @@ def _add_run_arguments(parser: argparse.ArgumentParser, method: bool) -> None:
     add_config_arguments(parser, RunConfig, skip=sorted(skip), only_given=True)
     if method:  # a student: s3rl unless told otherwise (RunConfig's own default is the baseline)
         parser.set_defaults(method="s3rl")
+    parser.add_argument(  # the flag of earlier versions, kept: the same as --set learning_starts=N
+        "--learning-starts", type=int, dest="learning_starts_flag", help="= --set learning_starts=N"
+    )
     parser.add_argument(
         "--set",
         action="append",
@@ -241,6 +249,8 @@ def _run_settings(args: argparse.Namespace) -> dict:
         if f != "out" and hasattr(args, f)
     }
     extra = parse_assignments(args.set)
+    if getattr(args, "learning_starts_flag", None) is not None:
+        extra.setdefault("learning_starts", args.learning_starts_flag)
     twice = sorted(set(extra) & set(given))
     if twice:
         raise ValueError(f"{', '.join(twice)} given both as a flag and with --set: give it once")

@@ -17,7 +17,8 @@ import gymnasium as gym
 import numpy as np
 
 from . import __version__
-from .dataset import SnapshotDataset, collect, verify
+from .dataset import SnapshotDataset, collect
+from .replay import verify
 from .snapshot import capture, fingerprint, restore
 
 

@@ -126,10 +126,7 @@ def run(
     run_dir = Path(out) / run_name(config.env_id, algo, config.method, config.seed, tag)
     config = dataclasses.replace(config, out=str(run_dir))
     files = RunDir(run_dir)
-    if files.exists() and not resume:  # before collecting anything into it
-        raise FileExistsError(
-            f"{run_dir} already holds a run; pass --resume to continue it or choose another --out"
-        )
+    files.refuse_unless_resuming(resume)  # before collecting anything into it
     check_can_start(config, algo, run_dir)
     created = not run_dir.exists()
     lock = files.lock()  # before anything is written into it

@@ -116,6 +116,13 @@ class RunDir:
 
     # config.json, sources.json, versions.json, done.json
 
+    def refuse_unless_resuming(self, resume: bool) -> None:
+        """A directory that holds a run is only ever continued, never started again."""
+        if self.exists() and not resume:
+            raise FileExistsError(
+                f"{self.root} already holds a run; pass --resume to continue it or choose another --out"
+            )
+
     def exists(self) -> bool:
         """Whether a run was started here (it has a config.json)."""
         return self.config.exists()

@@ -5,9 +5,10 @@
 >>> model = stable_baselines3.SAC("MlpPolicy", venv).learn(300_000)     # doctest: +SKIP
 
 Each sub-env is ``SnapshotReset(Monitor(gym.make(env_id)), dataset, ...)``: SB3's ``Monitor``
-*inside* the wrapper, so that SB3 adds none outside it and its episode statistics
-(``ep_rew_mean``, ``ep_info_buffer``) count real episodes only; the snapshot phase's short
-episodes go to ``info["phase_episode"]``. The sub-envs split ``phase_steps`` between them as
+*inside* the wrapper, so that SB3 adds none outside it and the statistics SB3 logs
+(``ep_rew_mean``, ``ep_info_buffer``, from ``info["episode"]``) count real episodes only; the
+snapshot phase's short episodes go to ``info["phase_episode"]``. (The Monitor's own CSV file
+and ``get_episode_rewards()`` see every episode, the phase's too.) The sub-envs split ``phase_steps`` between them as
 :func:`snapshotrl.make_vector_env` does, and sub-env ``i`` samples its snapshots with seed
 ``seed + i``. Needs stable-baselines3 (``pip install stable-baselines3``).
 """

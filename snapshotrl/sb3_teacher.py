@@ -52,6 +52,13 @@ HARMLESS_KWARGS = {
     "squash_output",
 }
 LOG_STD_MIN, LOG_STD_MAX = -20, 2  # SB3's SAC clamp
+_LAYER = r"\.\d+\.(weight|bias)"
+_CRITICS = r"(critic|critic_target)\.qf\d+" + _LAYER
+KEYS = {  # every weight name SB3's MlpPolicy of each algorithm has
+    "td3": rf"(actor|actor_target)\.mu{_LAYER}|{_CRITICS}",
+    "sac": rf"actor\.latent_pi{_LAYER}|actor\.(mu|log_std)\.(weight|bias)|{_CRITICS}",
+    "ppo": rf"log_std|mlp_extractor\.(policy_net|value_net){_LAYER}|(action_net|value_net)\.(weight|bias)",
+}
 
 
 class NotUnderstood(ValueError):
@@ -81,7 +88,19 @@ def read(path: Path) -> tuple[str, dict[str, torch.Tensor], str]:
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise ValueError("its policy.pth holds no state dict of tensors")
     algo = _algorithm(state, data)
+    unknown = sorted(k for k in state if not re.fullmatch(KEYS[algo], k))
+    if unknown:  # a policy of its own shape: what these weights compute is not known here
+        raise NotUnderstood(
+            f"its {algo} policy has weights SB3's MlpPolicy has not ({', '.join(unknown[:3])})"
+        )
     return algo, state, _activation(data.get("policy_kwargs"), algo)
+
+
+def action_size(algo: str, state: dict[str, torch.Tensor]) -> int:
+    """How many action numbers the policy's last layer gives."""
+    if algo == "td3":
+        return int(_layers(state, "actor.mu")[-1][0].shape[0])
+    return int(state["actor.mu.weight" if algo == "sac" else "action_net.weight"].shape[0])
 
 
 def _algorithm(state: dict[str, torch.Tensor], data: dict[str, Any]) -> str:
@@ -130,16 +149,20 @@ def _activation(kwargs: Any, algo: str) -> str:
     return name
 
 
+def _layers(state: dict[str, torch.Tensor], prefix: str) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """The (weight, bias) pairs of the Sequential under ``prefix``, in order."""
+    pattern = re.escape(prefix) + r"\.(\d+)\.weight"
+    indices = sorted(int(m.group(1)) for k in state if (m := re.fullmatch(pattern, k)))
+    if not indices or any(f"{prefix}.{i}.bias" not in state for i in indices):
+        raise NotUnderstood(f"its {prefix} layers are not whole")
+    return [(state[f"{prefix}.{i}.weight"], state[f"{prefix}.{i}.bias"]) for i in indices]
+
+
 def _mlp(
     state: dict[str, torch.Tensor], prefix: str, activation: str
 ) -> Callable[[torch.Tensor], torch.Tensor]:
     """The Sequential of Linear layers (and activations between them) under ``prefix``."""
-    indices = sorted(
-        int(m.group(1))
-        for k in state
-        if (m := re.fullmatch(re.escape(prefix) + r"\.(\d+)\.weight", k))
-    )
-    layers = [(state[f"{prefix}.{i}.weight"], state[f"{prefix}.{i}.bias"]) for i in indices]
+    layers = _layers(state, prefix)
     act = ACTIVATIONS[activation]
 
     def forward(x: torch.Tensor) -> torch.Tensor:
@@ -186,7 +209,8 @@ def networks(
             _linear(state, "actor.mu"),
             _linear(state, "actor.log_std"),
         )
-        qf0, qf1 = q("critic.qf0"), q("critic.qf1")
+        n_critics = len({k.split(".")[1] for k in state if k.startswith("critic.qf")})
+        critics = [q(f"critic.qf{i}") for i in range(n_critics)]
         noise = torch.Generator().manual_seed(0)  # value() samples a ~ pi(s): reproducibly
 
         def feature(x: torch.Tensor) -> torch.Tensor:
@@ -197,7 +221,7 @@ def networks(
             std = log_std(h).clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
             mean = mu(h)
             a = torch.tanh(mean + std * torch.randn(mean.shape, generator=noise))
-            return torch.min(qf0(x, a), qf1(x, a))
+            return torch.stack([critic(x, a) for critic in critics]).min(0).values
 
         return (lambda x: unscale(torch.tanh(mu(feature(x))))), value
     policy_latent, value_latent = (

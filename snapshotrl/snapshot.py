@@ -273,7 +273,7 @@ class _EnvAdapter:
                 self.order_enforcing.append(layer)
             elif kind is PassiveEnvChecker:
                 self.env_checkers.append(layer)
-            elif _is_sb3_monitor(kind):
+            elif is_sb3_monitor(kind):
                 self.monitors.append(layer)
             elif kind in _STATELESS_WRAPPERS:
                 if isinstance(layer, gym.ObservationWrapper):
@@ -335,7 +335,7 @@ def _adapter(env: gym.Env) -> _EnvAdapter:
     return adapter
 
 
-def _is_sb3_monitor(kind: type) -> bool:
+def is_sb3_monitor(kind: type) -> bool:
     """Stable-Baselines3's ``Monitor`` (told by name: SB3 need not be installed)."""
     return kind.__name__ == "Monitor" and kind.__module__ == "stable_baselines3.common.monitor"
 
@@ -426,8 +426,13 @@ def check_restorable(env: gym.Env, fp: EnvFingerprint) -> None:
 
 def observe(env: gym.Env) -> Any:
     """The observation ``env``'s current simulator state gives, computed afresh (through any
-    stateless observation wrappers): what a restored snapshot's stored observation must be."""
-    return _adapter(env).observation()
+    stateless observation wrappers): what a restored snapshot's stored observation must be.
+    None for an env of its own (:class:`SupportsSnapshot`), whose ``get_snapshot_observation``
+    may return what it last returned rather than compute it."""
+    adapter = _adapter(env)
+    if adapter.simulator.simulator == "protocol":
+        return None
+    return adapter.observation()
 
 
 def time_limit(env: gym.Env) -> TimeLimit | None:

@@ -59,7 +59,7 @@ from .algos import config as algo_config
 from .algos.config import ALGORITHMS, METHOD, check_settings, config_type
 from .errors import MissingDependencyError
 from .runs import RunDir, conflicting_settings, run_name
-from .wrappers import METHODS, method_settings
+from .wrappers import METHODS, default_jsrl_horizon, method_settings
 
 __all__ = ["Cell", "load_sweep", "grid", "preflight", "run_sweep"]
 
@@ -286,7 +286,7 @@ def _default_horizon(env_id: str, env_kwargs: dict[str, Any] | None = None) -> i
         limit = _time_limit(env_id, env_kwargs)
     except gym.error.Error:  # an unknown env: preflight says so
         return None
-    return max(limit // 2, 1) if limit else None
+    return default_jsrl_horizon(limit) if limit else None
 
 
 def _time_limit(env_id: str, env_kwargs: dict[str, Any] | None) -> int | None:

@@ -252,13 +252,20 @@ def _load_sb3(path: Path, env_id: str | None, trust_pickle: bool | None = None) 
         raise TeacherError(
             f"{path}: only continuous (Box) action spaces are supported, {env_id} has {space}"
         )
-    act, value_of = sb3_teacher.networks(algo, state, activation, space.low, space.high)
+    try:
+        act, value_of = sb3_teacher.networks(algo, state, activation, space.low, space.high)
+    except sb3_teacher.NotUnderstood as why:
+        raise TeacherError(f"{path}: {why}") from None
     obs_dim = int(np.prod(env.observation_space.shape))
     act_dim = int(np.prod(space.shape))
     first = state["actor.mu.0.weight" if algo == "td3" else "actor.latent_pi.0.weight" if algo == "sac"
                  else "mlp_extractor.policy_net.0.weight"]  # fmt: skip
     if first.shape[1] != obs_dim:
         raise TeacherError(f"{path} takes {first.shape[1]} observations, {env_id} has {obs_dim}")
+    if sb3_teacher.action_size(algo, state) != act_dim:
+        raise TeacherError(
+            f"{path} gives {sb3_teacher.action_size(algo, state)} actions, {env_id} takes {act_dim}"
+        )
 
     def tensor(obs: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(1, -1))

@@ -20,7 +20,7 @@ from .checks import check_count
 from .dataset import SnapshotDataset
 from .errors import DatasetFileError
 from .sampling import ClusterSampler, UniformSampler, kmeans_1d
-from .snapshot import observe, restore, time_limit
+from .snapshot import is_sb3_monitor, observe, restore, time_limit
 
 __all__ = [
     "ABLATION",
@@ -123,9 +123,7 @@ def _warn_if_counted_outside(caller: Any) -> None:
     it would count the short phase episodes as if they were real (SB3 puts its ``Monitor``
     around a plain env it is given)."""
     outer = type(caller.f_locals.get("self", None)) if caller is not None else type(None)
-    counts = outer is gym.wrappers.RecordEpisodeStatistics or (
-        outer.__name__ == "Monitor" and outer.__module__ == "stable_baselines3.common.monitor"
-    )
+    counts = issubclass(outer, gym.wrappers.RecordEpisodeStatistics) or is_sb3_monitor(outer)
     if counts:
         warnings.warn(
             f"{outer.__name__} is outside SnapshotReset, so it counts the short snapshot-phase "
@@ -432,7 +430,7 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 raise ValueError(
                     "the env has no time limit to take a default horizon from: pass horizon=..."
                 )
-            horizon = max(limit // 2, 1)
+            horizon = default_jsrl_horizon(limit)
         check_count("horizon", horizon, 1)
         if limit and horizon >= limit:
             raise ValueError(
@@ -509,6 +507,11 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 info, teacher_steps=self._teacher_steps, teacher_return=self._teacher_return
             )
         return obs, reward, terminated, truncated, info
+
+
+def default_jsrl_horizon(time_limit: int) -> int:
+    """JumpStart's roll-in at the start of its curriculum when none is given: half the episode."""
+    return max(time_limit // 2, 1)
 
 
 def phase_shares(phase_steps: int, num_envs: int) -> list[int]:

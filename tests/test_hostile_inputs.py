@@ -438,3 +438,64 @@ def test_kmeans_refuses_values_its_squares_would_overflow():
 
     with pytest.raises(ValueError, match="cannot be clustered"):
         kmeans_1d(np.array([1.0, 1e200, 2.0]), 2)
+
+
+def test_an_sb3_sac_with_one_critic_and_a_model_for_another_env_are_handled(tmp_path):
+    sb3 = pytest.importorskip("stable_baselines3")
+    one = sb3.SAC(
+        "MlpPolicy", gym.make("Pendulum-v1"), device="cpu", seed=0, policy_kwargs={"n_critics": 1}
+    )
+    one.save(tmp_path / "one.zip")
+    teacher = load_teacher(tmp_path / "one.zip", env_id="Pendulum-v1")
+    assert np.isfinite(teacher.value(np.zeros(3, np.float32)))
+    with pytest.raises(
+        TeacherError, match="observations"
+    ):  # Pendulum's zip on MountainCarContinuous
+        load_teacher(tmp_path / "one.zip", env_id="MountainCarContinuous-v0")
+
+
+class NoisyCounter(gym.Env):
+    """An env of its own: no time limit, ends after 5 steps, and an observation it remembers
+    (with noise) rather than computes from its state."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (1,))
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,))
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.count = 0.0
+        return self._observe(), {}
+
+    def step(self, action):
+        self.count += 1.0
+        return self._observe(), 1.0, self.count >= 5, False, {}
+
+    def _observe(self):
+        self.last = np.array([self.count + self.np_random.normal(0, 0.1)], dtype=np.float32)
+        return self.last
+
+    def get_snapshot_state(self):
+        return np.array([self.count])
+
+    def set_snapshot_state(self, state):
+        self.count = float(state[0])
+
+    def get_snapshot_observation(self):
+        return self.last
+
+
+def test_a_dataset_of_an_env_of_its_own_without_a_time_limit_works(tmp_path):
+    ds = snapshotrl.collect(
+        NoisyCounter(), lambda o: np.zeros(1), episodes=3, every=1, value_fn=lambda o: float(o[0])
+    )
+    ds.save(tmp_path / "counter.npz")
+    ds = snapshotrl.SnapshotDataset.load(tmp_path / "counter.npz")
+    assert (ds.elapsed_steps == -1).all() if hasattr(ds, "elapsed_steps") else True
+    env = snapshotrl.SnapshotReset(
+        NoisyCounter(), ds, clusters=2, truncate=3, phase_steps=20, seed=0
+    )
+    env.reset(seed=0)  # its observation is not recomputed from the state: not compared
+    for _ in range(10):
+        _, _, terminated, truncated, _ = env.step(np.zeros(1))
+        if terminated or truncated:
+            env.reset()

@@ -1,6 +1,6 @@
 """Copy finished runs into a results folder, as they are committed: no bulk, no machine paths.
 
-    python tools/add_runs.py RUNS_FOLDER RESULTS_FOLDER [--all]
+    python tools/add_runs.py RUNS_FOLDER RESULTS_FOLDER
 
 For each finished run directory under RUNS_FOLDER (a sweep's ``out``, say, in a worktree at a
 fixed commit), copies what results/ keeps (config.json, versions.json, evaluations.csv,

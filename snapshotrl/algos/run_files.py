@@ -71,14 +71,12 @@ class RunFiles:
     def __init__(self, out: str | os.PathLike, config: Any, algorithm: str, resume: bool) -> None:
         self.dir = RunDir(out)
         self.total_timesteps = int(config.total_timesteps)
-        if self.dir.exists() and not resume:
-            raise FileExistsError(
-                f"{self.dir.root} already holds a run; pass --resume to continue it "
-                "or choose another --out"
-            )
+        self.dir.refuse_unless_resuming(resume)
         self._lock = self.dir.lock()
         wanted = record(config, algorithm)
         previous = self.dir.read_config() if resume else None
+        if resume and self.dir.exists() and previous is None:
+            raise ValueError(f"cannot resume {self.dir.root}: its config.json cannot be read")
         if previous is not None:
             refuse_resume(self.dir, previous, wanted, type(config))
         self.dir.mark_going_on()

@@ -151,6 +151,17 @@ def _train_one(args: tuple[str, str, dict, str, str]) -> str:
     return str(run(algo, {**settings, "method": method}, teacher=teacher, out=out))
 
 
+def _latest(run_dir: Path, method: str) -> str:
+    """``s3rl at 12,500 steps: 312`` (its latest evaluation), or that it has none yet."""
+    from .runs import RunDir
+
+    returns = RunDir(run_dir).evaluated_returns()
+    if not returns:
+        return f"{method}: starting"
+    step = max(returns)
+    return f"{method} at {step:,} steps: {returns[step]:.0f}"
+
+
 def run_training_demo(
     env_id: str = "Hopper-v4",
     teacher: str = "builtin",
@@ -160,7 +171,7 @@ def run_training_demo(
 ) -> dict[str, Path]:
     """Train TD3 ``baseline`` and ``s3rl`` in two processes; print a table, write a PNG."""
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ALL_COMPLETED, ProcessPoolExecutor, wait
 
     from .report.figures import plot_curves, read_curve
 
@@ -187,7 +198,17 @@ def run_training_demo(
     with ProcessPoolExecutor(
         max_workers=2, mp_context=multiprocessing.get_context("spawn")
     ) as pool:
-        run_dirs = dict(zip(methods, (Path(d) for d in pool.map(_train_one, jobs))))
+        futures = [pool.submit(_train_one, job) for job in jobs]
+        while not all(f.done() for f in futures):  # a line every 30 s: the runs are minutes long
+            if wait(futures, timeout=30, return_when=ALL_COMPLETED).not_done:
+                print(
+                    "  "
+                    + ", ".join(
+                        _latest(out / run_name(env_id, "td3", m, seed), m) for m in methods
+                    ),
+                    flush=True,
+                )
+        run_dirs = dict(zip(methods, (Path(f.result()) for f in futures)))
     minutes = (time.perf_counter() - start) / 60
 
     curves = {m: read_curve(run_dirs[m] / "evaluations.csv") for m in methods}

@@ -217,11 +217,15 @@ def _add_run_arguments(parser: argparse.ArgumentParser, method: bool) -> None:
     parser.add_argument(
         "--env", "--env-id", dest="env_id", required=True, help="env id, e.g. Hopper-v4"
     )
-    add_config_arguments(parser, RunConfig, skip=sorted(skip), only_given=True)
-    if method:  # a student: s3rl unless told otherwise (RunConfig's own default is the baseline)
-        parser.set_defaults(method="s3rl")
+    # A student: s3rl unless told otherwise (RunConfig's own default is the baseline).
+    student = {"method": "s3rl"} if method else {}
+    add_config_arguments(parser, RunConfig, skip=sorted(skip), only_given=True, defaults=student)
     parser.add_argument(  # the flag of earlier versions, kept: the same as --set learning_starts=N
-        "--learning-starts", type=int, dest="learning_starts_flag", help="= --set learning_starts=N"
+        "--learning-starts",
+        type=int,
+        dest="learning_starts_flag",
+        metavar="N",
+        help="= --set learning_starts=N",
     )
     parser.add_argument(
         "--set",

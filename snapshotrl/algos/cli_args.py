@@ -55,20 +55,24 @@ def add_config_arguments(
     skip: Sequence[str] = (),
     flags: dict[str, Sequence[str]] | None = None,
     only_given: bool = False,
+    defaults: dict[str, Any] | None = None,
 ) -> None:
     """One flag per field of ``config_type`` (``--learning-starts`` for ``learning_starts``), its
     type, range and choices from the field's metadata (algos/config.py), its help the field's
     docstring. ``flags`` renames some (``{"env_id": ["--env", "--env-id"]}``); with
     ``only_given``, flags left out of the command line are left out of the namespace, so that
-    the config class's own defaults apply."""
+    the config class's own defaults apply; ``defaults`` replaces some defaults (in the help,
+    and as values given)."""
     docs = field_docs(config_type)
     for f in dataclasses.fields(config_type):
         if f.name in skip:
             continue
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        replaced = f.name in (defaults or {})
+        default = defaults[f.name] if replaced else default
         names = (flags or {}).get(f.name) or ["--" + f.name.replace("_", "-")]
         given = {"dest": f.name, "help": f"{docs.get(f.name, '')} (default: {default!r})"}
-        given["default"] = argparse.SUPPRESS if only_given else default
+        given["default"] = argparse.SUPPRESS if only_given and not replaced else default
         if isinstance(default, bool):
             parser.add_argument(*names, action=argparse.BooleanOptionalAction, **given)
         elif isinstance(default, dict):

@@ -342,13 +342,39 @@ def _hub_file(source: str) -> Path:
     name = repo.split("/")[1]
     parts = name.split("-")
     exp_name = "-".join(parts[2:-1]) if len(parts) >= 4 else name
+    filename = f"{exp_name}.cleanrl_model"
+    try:  # the local cache first: no network needed, and no waiting for one
+        return Path(hf_hub_download(repo_id=repo, filename=filename, local_files_only=True))
+    except Exception:
+        pass
+    endpoint = _unreachable_hub()
+    if endpoint:  # fail now, not after the hub client's retries (half a minute)
+        raise TeacherError(
+            f"could not fetch {source}: {endpoint} cannot be reached (no network?); "
+            "download it elsewhere and pass the file's path"
+        )
     try:
-        return Path(hf_hub_download(repo_id=repo, filename=f"{exp_name}.cleanrl_model"))
+        return Path(hf_hub_download(repo_id=repo, filename=filename))
     except Exception as error:
         raise TeacherError(
             f"could not fetch {source} ({type(error).__name__}: {error}); "
             "without network access, download it elsewhere and pass the file's path"
         ) from None
+
+
+def _unreachable_hub() -> str | None:
+    """The hub's address if it cannot be reached within a few seconds, else None."""
+    import socket
+    from urllib.parse import urlparse
+
+    from huggingface_hub import constants
+
+    url = urlparse(constants.ENDPOINT)
+    try:
+        socket.create_connection((url.hostname, url.port or 443), timeout=3).close()
+    except OSError:
+        return constants.ENDPOINT
+    return None
 
 
 def _env_from_repo(source: str) -> str | None:

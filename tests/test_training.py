@@ -480,3 +480,46 @@ def test_a_run_off_a_terminal_prints_a_progress_line_now_and_then(tmp_path, monk
     )
     lines = [line for line in capsys.readouterr().err.splitlines() if "steps/s" in line]
     assert lines and "/300 steps" in lines[-1] and "to go" in lines[-1]
+
+
+@pytest.mark.parametrize("algo", [td3, sac, ppo], ids=["td3", "sac", "ppo"])
+def test_tensorboard_gets_cleanrls_tags(tmp_path, monkeypatch, algo):
+    tags = set()
+    real = run_files.RunFiles.scalar
+    monkeypatch.setattr(
+        run_files.RunFiles,
+        "scalar",
+        lambda self, name, value, step: (tags.add(name), real(self, name, value, step)),
+    )
+    algo.train(tiny(algo, out=str(tmp_path / "r")))
+    expected = {
+        td3: {
+            "losses/qf1_values",
+            "losses/qf2_values",
+            "losses/qf1_loss",
+            "losses/qf2_loss",
+            "losses/qf_loss",
+            "losses/actor_loss",
+        },
+        sac: {
+            "losses/qf1_values",
+            "losses/qf1_loss",
+            "losses/qf_loss",
+            "losses/actor_loss",
+            "losses/alpha",
+            "losses/alpha_loss",
+        },
+        ppo: {
+            "losses/value_loss",
+            "losses/policy_loss",
+            "losses/entropy",
+            "losses/old_approx_kl",
+            "losses/approx_kl",
+            "losses/clipfrac",
+            "losses/explained_variance",
+            "charts/learning_rate",
+        },
+    }[algo]
+    assert expected | {"charts/episodic_return", "charts/episodic_length", "charts/SPS"} <= tags, (
+        tags
+    )

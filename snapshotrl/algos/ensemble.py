@@ -91,3 +91,10 @@ def member_state_dict(ensemble_state: dict[str, torch.Tensor], i: int) -> dict[s
         state[f"{layer}.weight"] = ensemble_state[f"{layer}_weight"][i].detach().T.clone()
         state[f"{layer}.bias"] = ensemble_state[f"{layer}_bias"][i, 0].detach().clone()
     return state
+
+
+def critic_stats(stats: dict[str, torch.Tensor], qf_a: torch.Tensor, losses: torch.Tensor) -> None:
+    """CleanRL's critic tags: each critic's mean value and loss, and their mean loss."""
+    values, losses = qf_a.detach().mean(1), losses.detach()
+    stats.update(qf1_values=values[0], qf2_values=values[1], qf1_loss=losses[0], qf2_loss=losses[1],
+                 qf_loss=losses.sum() / 2.0)  # fmt: skip

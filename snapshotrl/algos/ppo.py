@@ -193,6 +193,7 @@ def update(
             logratio = newlogprob - rollout["logprobs"][mb]
             ratio = logratio.exp()
             with torch.no_grad():
+                old_approx_kl = (-logratio).mean()
                 approx_kl = ((ratio - 1) - logratio).mean()  # http://joschu.net/blog/kl-approx.html
                 clipfracs.append(((ratio - 1.0).abs() > config.clip_coef).float().mean())
             mb_advantages = rollout["advantages"][mb]
@@ -214,7 +215,8 @@ def update(
                 v_loss = 0.5 * torch.max(v_loss_unclipped, (v_clipped - mb_returns) ** 2).mean()
             else:
                 v_loss = 0.5 * ((newvalue - mb_returns) ** 2).mean()
-            loss = pg_loss - config.ent_coef * entropy.mean() + v_loss * config.vf_coef
+            entropy_loss = entropy.mean()
+            loss = pg_loss - config.ent_coef * entropy_loss + v_loss * config.vf_coef
             optimizer.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm, foreach=True)
@@ -223,6 +225,9 @@ def update(
             break
     return {
         "value_loss": v_loss.detach(),
+        "policy_loss": pg_loss.detach(),
+        "entropy": entropy_loss.detach(),
+        "old_approx_kl": old_approx_kl,
         "approx_kl": approx_kl,
         "clipfrac": torch.stack(clipfracs).mean(),
     }
@@ -402,9 +407,15 @@ def train(
             torch.from_numpy(returns).to(device),
         )
         stats = update(agent, optimizer, batch, config, minibatch_generator)
-        files.scalar("losses/value_loss", stats["value_loss"].item(), global_step)
-        files.scalar("losses/approx_kl", stats["approx_kl"].item(), global_step)
-        files.scalar("losses/clipfrac", stats["clipfrac"].item(), global_step)
+        # CleanRL's tags, once per rollout as CleanRL logs them
+        files.scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)
+        files.scalars("losses", stats, global_step)
+        variance = np.var(returns)
+        files.scalar(
+            "losses/explained_variance",
+            np.nan if variance == 0 else 1 - np.var(returns - rollout["values"]) / variance,
+            global_step,
+        )
         progress.steps_done(global_step, files, every=batch_size)
 
     return run_files.finish_run(

@@ -100,10 +100,15 @@ class RunFiles:
 
     def log_episode(self, info: dict[str, Any], step: int) -> None:
         """Training returns: real episodes and phase episodes (SnapshotReset's) apart."""
-        if "episode" in info:
-            self.scalar("charts/episodic_return", float(info["episode"]["r"]), step)
-        if "phase_episode" in info:
-            self.scalar("charts/phase_episodic_return", float(info["phase_episode"]["r"]), step)
+        for key, tag in (("episode", "episodic"), ("phase_episode", "phase_episodic")):
+            if key in info:  # CleanRL's tags for real episodes; phase episodes apart
+                self.scalar(f"charts/{tag}_return", float(info[key]["r"]), step)
+                self.scalar(f"charts/{tag}_length", float(info[key]["l"]), step)
+
+    def scalars(self, group: str, values: dict[str, Any], step: int) -> None:
+        """``group/name`` for each value (tensors read out here: one sync for them all)."""
+        for name, value in values.items():
+            self.scalar(f"{group}/{name}", float(value), step)
 
     def scalar(self, name: str, value: float, step: int) -> None:
         if self.writer is not None:

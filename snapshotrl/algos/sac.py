@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from snapshotrl.algos import checkpoint, envs, evaluation, run_files, torch_utils
 from snapshotrl.algos.buffer import ReplayBuffer
 from snapshotrl.algos.config import SACConfig
-from snapshotrl.algos.ensemble import CriticEnsemble
+from snapshotrl.algos.ensemble import CriticEnsemble, critic_stats
 from snapshotrl.dataset import SnapshotDataset
 
 LOG_STD_MAX = 2
@@ -118,8 +118,10 @@ def update_critics(
     batch: dict[str, torch.Tensor],
     alpha: torch.Tensor,
     gamma: float,
+    stats: dict[str, torch.Tensor] | None = None,
 ) -> torch.Tensor:
-    """One soft Q step on ``batch``: the target is the smaller target critic minus alpha log pi."""
+    """One soft Q step on ``batch``: the target is the smaller target critic minus alpha log pi.
+    With ``stats``, CleanRL's logged quantities go in it (detached)."""
     with torch.no_grad():
         next_actions, next_log_pi, _ = actor.get_action(batch["next_obs"])
         min_qf_next = critics_target(batch["next_obs"], next_actions).min(
@@ -127,7 +129,10 @@ def update_critics(
         ).values - alpha * next_log_pi.view(-1)
         next_q = batch["rewards"] + (1 - batch["terminated"]) * gamma * min_qf_next
     qf_a = critics(batch["obs"], batch["actions"])  # (2, batch): both critics at once
-    qf_loss = (qf_a - next_q).square().mean(1).sum()  # = mse(qf1) + mse(qf2)
+    losses = (qf_a - next_q).square().mean(1)  # mse(qf1), mse(qf2)
+    qf_loss = losses.sum()
+    if stats is not None:
+        critic_stats(stats, qf_a, losses)
     optimizer.zero_grad()
     qf_loss.backward()
     optimizer.step()
@@ -157,12 +162,16 @@ def update_alpha(
     optimizer: torch.optim.Optimizer,
     obs: torch.Tensor,
     target_entropy: float,
+    stats: dict[str, torch.Tensor] | None = None,
 ) -> torch.Tensor:
     """One step of automatic entropy tuning, on a fresh sample of the just-updated policy (as
-    CleanRL does); returns the new alpha, as a tensor (reading it out would sync)."""
+    CleanRL does); returns the new alpha, as a tensor (reading it out would sync). With
+    ``stats``, its loss goes in it."""
     with torch.no_grad():
         _, log_pi, _ = actor.get_action(obs)
     alpha_loss = (-log_alpha.exp() * (log_pi + target_entropy)).mean()
+    if stats is not None:
+        stats["alpha_loss"] = alpha_loss.detach()
     optimizer.zero_grad()
     alpha_loss.backward()
     optimizer.step()
@@ -292,21 +301,23 @@ def train(
 
         if global_step >= config.learning_starts:
             batch = buffer.sample(config.batch_size, sample_generator)
-            qf_loss = update_critics(
-                actor, critics, critics_target, q_optimizer, batch, alpha, config.gamma
+            logged = {} if global_step % 100 == 0 else None  # CleanRL's cadence; .item() syncs
+            update_critics(
+                actor, critics, critics_target, q_optimizer, batch, alpha, config.gamma, logged
             )
             if global_step % config.policy_frequency == 0:  # TD3 delayed update
                 for _ in range(config.policy_frequency):  # compensate for the delay
-                    update_actor(actor, critics, actor_optimizer, batch, alpha)
+                    actor_loss = update_actor(actor, critics, actor_optimizer, batch, alpha)
                     if config.autotune:
                         alpha = update_alpha(
-                            actor, log_alpha, a_optimizer, batch["obs"], target_entropy
+                            actor, log_alpha, a_optimizer, batch["obs"], target_entropy, logged
                         )
+                if logged is not None:
+                    logged["actor_loss"] = actor_loss
             if global_step % config.target_network_frequency == 0:
                 torch_utils.polyak_update([(critics, critics_target)], config.tau)
-            if global_step % 1000 == 0:
-                files.scalar("losses/qf_loss", qf_loss.item(), global_step)
-                files.scalar("losses/alpha", alpha.item(), global_step)
+            if logged is not None:
+                files.scalars("losses", {**logged, "alpha": alpha}, global_step)
         progress.steps_done(global_step + 1, files)
 
     total = config.total_timesteps

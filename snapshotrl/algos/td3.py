@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from snapshotrl.algos import checkpoint, envs, evaluation, run_files, torch_utils
 from snapshotrl.algos.buffer import ReplayBuffer
 from snapshotrl.algos.config import TD3Config
-from snapshotrl.algos.ensemble import CriticEnsemble
+from snapshotrl.algos.ensemble import CriticEnsemble, critic_stats
 from snapshotrl.dataset import SnapshotDataset
 
 
@@ -90,8 +90,10 @@ def update_critics(
     optimizer: torch.optim.Optimizer,
     batch: dict[str, torch.Tensor],
     config: TD3Config,
+    stats: dict[str, torch.Tensor] | None = None,
 ) -> torch.Tensor:
-    """One TD3 critic step on ``batch``: clipped double-Q target with target policy smoothing."""
+    """One TD3 critic step on ``batch``: clipped double-Q target with target policy smoothing.
+    With ``stats``, CleanRL's logged quantities go in it (detached)."""
     with torch.no_grad():
         clipped_noise = (torch.randn_like(batch["actions"]) * config.policy_noise).clamp(
             -config.noise_clip, config.noise_clip
@@ -102,7 +104,10 @@ def update_critics(
         min_qf_next = critics_target(batch["next_obs"], next_actions).min(0).values
         next_q = batch["rewards"] + (1 - batch["terminated"]) * config.gamma * min_qf_next
     qf_a = critics(batch["obs"], batch["actions"])  # (2, batch): both critics at once
-    qf_loss = (qf_a - next_q).square().mean(1).sum()  # = mse(qf1) + mse(qf2)
+    losses = (qf_a - next_q).square().mean(1)  # mse(qf1), mse(qf2)
+    qf_loss = losses.sum()
+    if stats is not None:
+        critic_stats(stats, qf_a, losses)
     optimizer.zero_grad()
     qf_loss.backward()
     optimizer.step()
@@ -223,18 +228,19 @@ def train(
 
         if global_step >= config.learning_starts:
             batch = buffer.sample(config.batch_size, sample_generator)
-            qf_loss = update_critics(
-                critics, critics_target, actor_target, q_optimizer, batch, config
+            logged = {} if global_step % 100 == 0 else None  # CleanRL's cadence; .item() syncs
+            update_critics(
+                critics, critics_target, actor_target, q_optimizer, batch, config, logged
             )
             if global_step % config.policy_frequency == 0:
                 actor_loss = update_actor(actor, critics, actor_optimizer, batch)
                 torch_utils.polyak_update(
                     [(actor, actor_target), (critics, critics_target)], config.tau
                 )
-                if global_step % 1000 < config.policy_frequency:  # .item() syncs: rarely
-                    files.scalar("losses/actor_loss", actor_loss.item(), global_step)
-            if global_step % 1000 == 0:
-                files.scalar("losses/qf_loss", qf_loss.item(), global_step)
+                if logged is not None:
+                    logged["actor_loss"] = actor_loss
+            if logged is not None:
+                files.scalars("losses", logged, global_step)
         progress.steps_done(global_step + 1, files)
 
     total = config.total_timesteps

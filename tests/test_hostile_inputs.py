@@ -170,12 +170,13 @@ def test_an_sb3_zip_we_cannot_read_safely_names_the_opt_in(tmp_path):
         load_teacher(custom, env_id="Pendulum-v1")
 
 
-@pytest.mark.parametrize("algo", ["TD3", "SAC", "PPO"])
+@pytest.mark.parametrize("algo", ["TD3", "SAC", "PPO", "DDPG", "A2C"])
 def test_sb3_teachers_read_safely_act_as_sb3_does(tmp_path, algo):
     path = sb3_zip(tmp_path, algo)
     model = getattr(pytest.importorskip("stable_baselines3"), algo).load(path, device="cpu")
     teacher = load_teacher(path, env_id="Pendulum-v1")
-    assert teacher.algorithm == algo.lower()
+    # DDPG's policy is TD3's network (one critic), A2C's is PPO's: read as those
+    assert teacher.algorithm == {"DDPG": "td3", "A2C": "ppo"}.get(algo, algo.lower())
     for obs in np.random.default_rng(0).uniform(-1, 1, (10, 3)).astype(np.float32):
         np.testing.assert_allclose(
             teacher.policy(obs), model.predict(obs, deterministic=True)[0], atol=1e-6

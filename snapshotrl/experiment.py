@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import importlib.util
 import os
 import shutil
 from pathlib import Path
@@ -14,6 +15,7 @@ import gymnasium as gym
 from .algos import config as algo_config
 from .algos.config import ALGORITHMS, make_config
 from .dataset import SnapshotDataset, collect
+from .errors import MissingDependencyError
 from .runs import RunDir, run_name
 from .teachers import load_teacher
 from .wrappers import method_settings
@@ -150,6 +152,8 @@ def check_can_start(config: Any, algo: str, run_dir: Path) -> None:
     with gym.make(config.env_id, **config.env_kwargs) as env:
         require_box_actions(env, algo)
     check_device(config.device)
+    if config.track and importlib.util.find_spec("wandb") is None:
+        raise MissingDependencyError("--track needs Weights & Biases: pip install wandb")
     for folder in (run_dir, *run_dir.parents):
         if folder.exists():
             if not folder.is_dir():

@@ -523,3 +523,58 @@ def test_tensorboard_gets_cleanrls_tags(tmp_path, monkeypatch, algo):
     assert expected | {"charts/episodic_return", "charts/episodic_length", "charts/SPS"} <= tags, (
         tags
     )
+
+
+def test_track_logs_to_weights_and_biases_as_cleanrl_does(tmp_path, monkeypatch):
+    import sys
+    import types
+
+    calls = {}
+    fake = types.ModuleType("wandb")
+    fake.init = lambda **kwargs: (
+        calls.setdefault("init", kwargs)
+        and types.SimpleNamespace(finish=lambda: calls.setdefault("finish", True))
+    )
+    monkeypatch.setitem(sys.modules, "wandb", fake)
+    td3.train(
+        tiny(
+            td3,
+            total_timesteps=300,
+            track=True,
+            out=str(tmp_path / "Hopper-v4__td3__baseline__seed1"),
+        )
+    )
+    config = calls["init"]["config"]
+    assert (config["env_id"], config["exp_name"], config["seed"]) == (
+        "Hopper-v4",
+        "td3_baseline",
+        1,
+    )
+    assert (
+        calls["init"]["sync_tensorboard"]
+        and calls["init"]["project"] == "snapshotrl"
+        and calls["finish"]
+    )
+
+
+def test_track_without_wandb_is_one_line_before_anything_is_written(tmp_path, capsys, monkeypatch):
+    import importlib.util
+
+    from snapshotrl.cli import main
+
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "wandb" else real(name, *a)
+    )
+    real = importlib.machinery.PathFinder.find_spec
+    argv = [
+        "train",
+        "--env",
+        "Pendulum-v1",
+        "--method",
+        "baseline",
+        "--track",
+        "--out",
+        str(tmp_path / "runs"),
+    ]
+    assert main(argv) == 2
+    assert "pip install wandb" in capsys.readouterr().err and not (tmp_path / "runs").exists()

@@ -111,6 +111,11 @@ class RunConfig:
     bfloat16 products (GPUs; CPUs with AMX): faster, and no longer the same numbers"""
     progress: bool = setting(True, kind=EXECUTION)
     """show a progress bar on a terminal"""
+    track: bool = setting(False, kind=EXECUTION)
+    """log to Weights & Biases too, as CleanRL's --track does (pip install wandb; with
+    WANDB_MODE=offline it needs no network)"""
+    wandb_project: str = setting("snapshotrl", kind=EXECUTION)
+    """the Weights & Biases project of --track"""
 
 
 @dataclass

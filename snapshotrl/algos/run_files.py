@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import platform
+import re
 import subprocess
 import sys
 import time
@@ -20,6 +21,7 @@ import numpy as np
 import torch
 
 import snapshotrl
+from snapshotrl.errors import MissingDependencyError
 from snapshotrl.runs import RunDir, refuse_resume
 
 from .checkpoint import Checkpointer, save_atomic
@@ -83,6 +85,7 @@ class RunFiles:
         self.dir.write_config(wanted)
         self.dir.record_versions(versions(), resumed=resume and self.dir.checkpoint.exists())
         self.writer = None
+        self.tracker = start_tracking(config, algorithm, self.dir, wanted) if config.track else None
 
     def open_writer(self, start: int) -> None:
         """TensorBoard from step ``start`` on: what an earlier start logged after it is purged."""
@@ -117,9 +120,31 @@ class RunFiles:
     def close(self) -> None:
         if self.writer is not None:
             self.writer.close()
+        if self.tracker is not None:
+            self.tracker.finish()
+            self.tracker = None
         if self._lock is not None:
             self._lock.close()  # releases the lock
             self._lock = None
+
+
+def start_tracking(config: Any, algorithm: str, run: RunDir, record: dict[str, Any]):
+    """A Weights & Biases run that mirrors the TensorBoard scalars, as CleanRL's ``--track``:
+    ``env_id``, ``exp_name`` and ``seed`` in its config, as Open RL Benchmark reads them. A
+    resumed run goes on in the same W&B run (its id is the run directory's name)."""
+    try:
+        import wandb
+    except ImportError:
+        raise MissingDependencyError("track needs Weights & Biases: pip install wandb") from None
+    exp_name = f"{algorithm}_{config.method}"
+    return wandb.init(
+        project=config.wandb_project,
+        name=run.root.name,
+        id=re.sub(r"[^A-Za-z0-9_-]", "-", run.root.name)[:128],
+        resume="allow",
+        config={**record, "env_id": config.env_id, "exp_name": exp_name, "seed": config.seed},
+        sync_tensorboard=True,
+    )
 
 
 class Progress:

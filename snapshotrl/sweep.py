@@ -582,7 +582,11 @@ def run_sweep(
     bar = _progress_bar(len(todo), progress)
     try:
         while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=LINE_EVERY)
+            if not ready:  # nothing finished for a while: where the runs are
+                if progress:
+                    _say(_where(pending.values(), out), bar)
+                continue
             cell = pending.pop(ready[0])
             try:
                 outcome = ray.get(ready[0])
@@ -611,6 +615,19 @@ def run_sweep(
         + (f" (tracebacks in {log})" if result.failed else "")
     )
     return result
+
+
+LINE_EVERY = 60.0  # seconds between lines on the runs under way, when none finishes
+
+
+def _where(cells: Iterable[Cell], out: Path) -> str:
+    """``sweep: Hopper-v4__td3__s3rl__seed1 at 125,000 of 300,000 steps, ...`` (last evaluations)."""
+    parts = []
+    for cell in cells:
+        done = RunDir(out / cell.name).evaluated_returns()
+        total = cell.settings.get("total_timesteps", defaults_of(cell.algo)["total_timesteps"])
+        parts.append(f"{cell.name} at {max(done, default=0):,} of {total:,} steps")
+    return "sweep: " + "; ".join(parts)
 
 
 def _progress_bar(total: int, enabled: bool):

@@ -1,38 +1,20 @@
 """A sweep: a grid of ``snapshotrl train`` runs over env x algo x method x seed (x K, T, phase
-length, teacher, any setting), executed on Ray.
-
-A sweep is declared in a small TOML file; a list makes a setting an axis of the grid::
+length, teacher, any setting), executed on Ray. Declared in a small TOML file (a list makes a
+setting an axis; ``[[grid]]`` tables make one sweep of several grids) or on the command line::
 
     # sweeps/reproduction.toml
     out = "results/reproduction"
     env = ["Hopper-v4", "Walker2d-v4", "HalfCheetah-v4"]
-    algo = "td3"
     method = ["baseline", "s3rl"]
     seed = [1, 2, 3]
     total_timesteps = 300_000
 
-or on the command line (``snapshotrl sweep --env Hopper-v4 --method baseline s3rl --seed 1 2 3``),
-which overrides the file. ``[[grid]]`` tables make one sweep of several grids (K at the
-default T, then T at the default K, rather than every K with every T). Any run setting of the
-algorithm's config can be given (``clusters``, ``truncate``, ``phase_steps``,
-``learning_rate``, ...), and ``teacher`` (a teacher spec, as for ``snapshotrl train``).
-
-* **One cell, one run.** Each cell is what ``snapshotrl train`` does with the same settings
-  (and one torch thread, no progress bar), in ``out/<env>__<algo>__<method>__seed<seed>[__<tag>]``.
-  The tag names every setting the method uses that differs from its default (``K3``, ``T50``,
-  ``phase50000``, ``learning_rate0.001``, ``teacher-<name>``), so variants never share a
-  directory and the default run of a K sweep is the plain ``s3rl`` run. Settings a method does
-  not use are dropped for it (``baseline`` has no K), so a K sweep does not run the baseline K
-  times. Protocol settings (``eval_every``, ``checkpoint_every``, ...) make no tag: a sweep
-  that would change them for a run already on disk refuses that run (``conflict``).
-* **Ray.** ``ray.init()`` starts a local Ray with all cores by default, one run per core and
-  one torch thread per run; ``address="auto"`` or ``"ray://host:10001"`` uses an existing
-  cluster (every node needs snapshotrl installed and ``out`` on a shared file system).
-* **Resumable.** A finished run (same settings, same total steps) is skipped; a killed one
-  resumes from its checkpoint, and so does a finished one given more ``total_timesteps`` (TD3,
-  SAC); a failing run is reported at the end and does not stop the others, and one that
-  cannot start (an unknown env id, a missing teacher) is refused before Ray starts. Running
-  the same sweep again is always safe.
+Each cell is one ``snapshotrl train`` run (one torch thread) in
+``out/<env>__<algo>__<method>__seed<seed>[__<tag>]``, the tag naming every setting the method
+uses that is off its default (:func:`variant_tag`). Finished runs are skipped, killed ones
+resume, a failing one is reported without stopping the others, and one that cannot start is
+refused before Ray starts: running a sweep again is always safe. The whole story:
+docs/experiments.md.
 """
 
 from __future__ import annotations

@@ -24,6 +24,9 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from same_learning_curve import reference_checkout  # noqa: E402  (one way to check out a commit)
 
 RUN = """
 import json, sys
@@ -33,17 +36,8 @@ experiment.run(sys.argv[1], json.loads(sys.argv[2]), teacher="builtin", out=sys.
 
 
 def checkout(commit: str) -> Path:
-    """A worktree of ``commit`` ("HEAD" and the working tree itself: this checkout)."""
-    if commit == "WORKTREE":
-        return ROOT
-    path = Path(tempfile.gettempdir()) / f"snapshotrl-identical-{commit}"
-    if not path.exists():
-        subprocess.run(
-            ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(path), commit],
-            check=True,
-            stdout=subprocess.DEVNULL,
-        )
-    return path
+    """A worktree of ``commit`` (``WORKTREE``: this checkout itself)."""
+    return ROOT if commit == "WORKTREE" else reference_checkout(commit)
 
 
 def settings(algo: str, env: str, method: str, seed: int, steps: int) -> dict:

@@ -491,7 +491,7 @@ def test_a_dataset_of_an_env_of_its_own_without_a_time_limit_works(tmp_path):
     )
     ds.save(tmp_path / "counter.npz")
     ds = snapshotrl.SnapshotDataset.load(tmp_path / "counter.npz")
-    assert (ds.elapsed_steps == -1).all() if hasattr(ds, "elapsed_steps") else True
+    assert all(ds[i].elapsed_steps == -1 for i in range(len(ds)))  # no TimeLimit: not counted
     env = snapshotrl.SnapshotReset(
         NoisyCounter(), ds, clusters=2, truncate=3, phase_steps=20, seed=0
     )

@@ -62,7 +62,11 @@ def _parser() -> argparse.ArgumentParser:
     inspect = commands.add_parser("inspect", help="print what a snapshot dataset file holds")
     inspect.add_argument("path", help="a dataset written by SnapshotDataset.save")
 
-    teacher_source = "builtin, a model.pt, a .cleanrl_model, hf://<org>/<repo>, or an SB3 .zip"
+    teacher_source = (
+        "builtin (the shipped teacher of the student's algorithm where the env has one, else "
+        "TD3's), builtin:<td3|sac|ppo> (that one), a model.pt, a .cleanrl_model, "
+        "hf://<org>/<repo>, or an SB3 .zip"
+    )
     collect = commands.add_parser("collect", help="collect a teacher's snapshot dataset")
     _add_trust_pickle(collect)
     collect.add_argument("--env", required=True, help="env id, e.g. Hopper-v4")
@@ -172,7 +176,8 @@ def _parser() -> argparse.ArgumentParser:
     _add_run_arguments(teacher_train, method=False)
     teacher_train.add_argument("--out", required=True, help="directory of the teacher's run")
     teacher_train.add_argument(
-        "--init-from", help="TD3 only: fine-tune this TD3 model (fresh replay buffer)"
+        "--init-from",
+        help="TD3 and SAC: fine-tune this model of the same algorithm and env (fresh replay buffer)",
     )
     teacher_train.add_argument(
         "--best",
@@ -390,12 +395,15 @@ def _teacher_train(args: argparse.Namespace) -> None:
 
     import torch
 
+    from .algos.config import config_type
     from .experiment import algorithm, check_can_start, make_config
     from .teachers import export_checkpoint, load_teacher, write_card
 
     _, train = algorithm(args.algo)
     settings = {**_run_settings(args), "out": args.out}
     if args.init_from:
+        if "init_from" not in config_type(args.algo).__dataclass_fields__:
+            raise ValueError(f"--init-from fine-tunes TD3 and SAC models, not {args.algo}")
         settings["init_from"] = args.init_from
     config = make_config(args.algo, settings)
     if not args.resume:

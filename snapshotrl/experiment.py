@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib
 import importlib.util
@@ -12,6 +13,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from . import builtin
 from .algos import config as algo_config
 from .algos.config import ALGORITHMS, make_config
 from .dataset import SnapshotDataset, collect
@@ -63,7 +65,7 @@ def prepare_snapshots(
         return dataset
     if teacher is None:
         raise ValueError(f"method {config.method!r} needs --teacher or --snapshots")
-    loaded = load_teacher(teacher, env_id=config.env_id)
+    loaded = load_teacher(teacher, env_id=config.env_id, algorithm=algo_config.algorithm_of(config))
     env = gym.make(config.env_id, **config.env_kwargs)
     loaded.check_env(env)
     dataset = collect(
@@ -74,21 +76,27 @@ def prepare_snapshots(
         value_fn=loaded.value,
         seed=collection_seed(config.seed),
     )
-    dataset.metadata["collection"]["teacher"] = str(teacher)
+    dataset.metadata["collection"]["teacher"] = loaded.source  # a built-in one by its full name
     dataset.save(kept)
     return dataset
 
 
 def sources_record(
-    env_id: str, teacher: str | None, snapshots: str | None, dataset: SnapshotDataset | None
+    config: Any, teacher: str | None, snapshots: str | None, dataset: SnapshotDataset | None
 ) -> dict[str, Any]:
     """What ``sources.json`` says: which teacher (and its card's score) or dataset a run learned
-    from, for reports and for the sweep's check that a run on disk is the one it wants."""
+    from, for reports and for the sweep's check that a run on disk is the one it wants.
+    ``requested_teacher`` is the source as given, ``teacher`` the one used: a built-in teacher
+    by its full name (``builtin`` asked for by a PPO student: ``builtin:ppo`` where shipped)."""
+    env_id = config.env_id
     record: dict[str, Any] = {
         "requested_teacher": teacher,
         "teacher": teacher,
         "snapshots": snapshots,
     }
+    if teacher is not None and snapshots is None:
+        with contextlib.suppress(ValueError):  # not shipped: the run fails on loading it
+            record["teacher"] = builtin.resolve(teacher, env_id, algo_config.algorithm_of(config))
     for key, value in (("requested_teacher_file", teacher), ("snapshots_file", snapshots)):
         if value is not None and Path(value).is_file():  # relative paths mean other files elsewhere
             record[key] = str(Path(value).resolve())
@@ -101,7 +109,12 @@ def sources_record(
         record["teacher_env_steps"] = int(dataset.episode_lengths.sum())
     if teacher is not None:
         try:
-            card = load_teacher(teacher, env_id=env_id).card or {}
+            card = (
+                load_teacher(
+                    teacher, env_id=env_id, algorithm=algo_config.algorithm_of(config)
+                ).card
+                or {}
+            )
         except Exception:  # a teacher given only through --snapshots, or one that moved
             card = {}
         if "eval_return_mean" in card:
@@ -181,16 +194,15 @@ def _sources(
     # A dataset (given now, or when the run started) stands in for the teacher: then the
     # teacher is not what the run learns from, and a resume need not repeat it.
     from_dataset = snapshots is not None or kept.get("snapshots") is not None
-    if (
-        uses_teacher
-        and resume
-        and not from_dataset
-        and kept.get("requested_teacher", teacher) != teacher
-    ):
-        raise ValueError(
-            f"{run_dir} was started with teacher {kept['requested_teacher']!r}, not {teacher!r}: "
-            "resume it with that one"
-        )
+    if uses_teacher and resume and not from_dataset and kept:
+        before, now = builtin.recorded_teacher(kept), teacher
+        if builtin.parse_builtin(before) is not None and builtin.parse_builtin(teacher) is not None:
+            now = builtin.resolve(teacher, config.env_id, algo_config.algorithm_of(config))
+        if before != now:
+            raise ValueError(
+                f"{run_dir} was started with teacher {before!r}, not {now!r}: "
+                "resume it with that one"
+            )
     dataset = prepare_snapshots(config, teacher, snapshots, run_dir)
     if dataset is not None:
         dataset.check_compatible(gym.make(config.env_id, **config.env_kwargs))
@@ -200,7 +212,9 @@ def _sources(
             raise ValueError(
                 f"method {config.method!r} needs --teacher (its policy plays the roll-ins)"
             )
-        loaded = load_teacher(teacher, env_id=config.env_id)
+        loaded = load_teacher(
+            teacher, env_id=config.env_id, algorithm=algo_config.algorithm_of(config)
+        )
         loaded.check_env(gym.make(config.env_id, **config.env_kwargs))
         policy = loaded.policy
         from .algos.envs import make_train_env
@@ -210,5 +224,5 @@ def _sources(
         ).close()  # bad jsrl settings fail here, before the run's files exist
     if method is not None and (dataset is not None or policy is not None) and not (resume and kept):
         # a resume keeps what the run started from
-        files.write_sources(sources_record(config.env_id, teacher, snapshots, dataset))
+        files.write_sources(sources_record(config, teacher, snapshots, dataset))
     return dataset, policy

@@ -239,6 +239,17 @@ class RunDir:
         write_atomic(self.evaluations, text)
         return True
 
+    def upgrade_sources(self) -> bool:
+        """Name the built-in teacher of a ``sources.json`` written when plain ``builtin`` could
+        only mean TD3's by what it was (``builtin:td3``). Returns whether the file changed."""
+        from .builtin import BUILTIN, recorded_teacher
+
+        sources = self.read_sources()
+        if sources.get("teacher") != BUILTIN:
+            return False
+        self.write_sources({**sources, "teacher": recorded_teacher(sources)})
+        return True
+
     def curve(self) -> tuple[list[int], list[float], list[float]]:
         """(steps, mean returns, standard deviations of the episodes) of the evaluations."""
         rows = self.read_evaluations()

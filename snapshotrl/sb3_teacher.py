@@ -51,7 +51,6 @@ HARMLESS_KWARGS = {
     "full_std",
     "squash_output",
 }
-LOG_STD_MIN, LOG_STD_MAX = -20, 2  # SB3's SAC clamp
 _LAYER = r"\.\d+\.(weight|bias)"
 _CRITICS = r"(critic|critic_target)\.qf\d+" + _LAYER
 KEYS = {  # every weight name SB3's MlpPolicy of each algorithm has
@@ -204,23 +203,15 @@ def networks(
         qf0 = q("critic.qf0")
         return (lambda x: unscale(squashed(x))), (lambda x: qf0(x, squashed(x)))
     if algo == "sac":
-        latent, mu, log_std = (
-            _mlp(state, "actor.latent_pi", activation),
-            _linear(state, "actor.mu"),
-            _linear(state, "actor.log_std"),
-        )
+        latent, mu = _mlp(state, "actor.latent_pi", activation), _linear(state, "actor.mu")
         n_critics = len({k.split(".")[1] for k in state if k.startswith("critic.qf")})
         critics = [q(f"critic.qf{i}") for i in range(n_critics)]
-        noise = torch.Generator().manual_seed(0)  # value() samples a ~ pi(s): reproducibly
 
         def feature(x: torch.Tensor) -> torch.Tensor:
             return act(latent(x))  # latent_pi ends in an activation too
 
-        def value(x: torch.Tensor) -> torch.Tensor:
-            h = feature(x)
-            std = log_std(h).clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
-            mean = mu(h)
-            a = torch.tanh(mean + std * torch.randn(mean.shape, generator=noise))
+        def value(x: torch.Tensor) -> torch.Tensor:  # at the deterministic action, in [-1, 1]
+            a = torch.tanh(mu(feature(x)))
             return torch.stack([critic(x, a) for critic in critics]).min(0).values
 
         return (lambda x: unscale(torch.tanh(mu(feature(x))))), value

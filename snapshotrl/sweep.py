@@ -37,6 +37,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from . import builtin
 from .algos import config as algo_config
 from .algos.config import ALGORITHMS, METHOD, check_settings, config_type
 from .errors import MissingDependencyError
@@ -189,11 +190,24 @@ def variant_tag(
         for k, v in sorted(settings.items())
         if k in tagged and k not in unused and v != defaults[k]
     ]
-    if "teacher" not in unused and teacher not in (None, "builtin"):
+    if "teacher" not in unused and not _default_teacher(teacher, settings.get("env_id"), algo):
         parts.append(f"teacher-{_slug(teacher)}")
     if "snapshots" not in unused and snapshots is not None:
         parts.append(f"snapshots-{_slug(snapshots)}")
     return "__".join(parts)
+
+
+def _default_teacher(teacher: str | None, env_id: str | None, algo: str) -> bool:
+    """Whether ``teacher`` is no teacher, plain ``builtin``, or the built-in teacher that plain
+    ``builtin`` means for ``algo`` on ``env_id`` (``builtin:td3`` for TD3): one a tag leaves out."""
+    if teacher is None or teacher == builtin.BUILTIN:
+        return True
+    if builtin.parse_builtin(teacher) is None or env_id is None:
+        return False
+    try:
+        return teacher == builtin.builtin_source(env_id, algo)
+    except ValueError:
+        return False
 
 
 def grid(spec: dict[str, Any]) -> list[Cell]:
@@ -366,18 +380,29 @@ def conflicts(cell: Cell, out: str | os.PathLike) -> list[str]:
         # A dataset, now or when the run started, stands in for the teacher (as in experiment.run).
         from_dataset = cell.snapshots is not None or sources.get("snapshots") is not None
         teacher_used = "teacher" in _uses(cell.settings["method"]) and not from_dataset
-        requested = sources.get(
-            "requested_teacher", sources.get("teacher")
-        )  # older runs have only "teacher"
-        if teacher_used and not _same_source(
-            requested, cell.teacher, sources.get("requested_teacher_file")
-        ):
+        if teacher_used and not _same_teacher(sources, cell):
             differ.append("teacher")
         if not _same_source(
             sources.get("snapshots"), cell.snapshots, sources.get("snapshots_file")
         ):
             differ.append("snapshots")
     return sorted(differ)
+
+
+def _same_teacher(sources: dict[str, Any], cell: Cell) -> bool:
+    """Whether the run of ``sources`` learned from the teacher ``cell`` asks for: built-in ones
+    by what they are for the cell's algorithm and env (``builtin`` now means another teacher
+    than it did when a run started once its algorithm has one of its own)."""
+    recorded = builtin.recorded_teacher(sources)
+    if (
+        builtin.parse_builtin(recorded) is not None
+        and builtin.parse_builtin(cell.teacher) is not None
+    ):
+        try:
+            return recorded == builtin.resolve(cell.teacher, cell.settings["env_id"], cell.algo)
+        except ValueError:  # no longer shipped
+            return False
+    return _same_source(recorded, cell.teacher, sources.get("requested_teacher_file"))
 
 
 def _same_source(
@@ -440,10 +465,10 @@ def preflight(cell: Cell, checked: dict[tuple[str, str], str | None] | None = No
         if limit and horizon >= limit:
             problem = f"jsrl_horizon {horizon} leaves the student no steps of {env_id}'s {limit}-step episodes"
     if problem is None and cell.teacher is not None and not str(cell.teacher).startswith("hf://"):
-        key = (str(cell.teacher), env_id)
+        key = (str(cell.teacher), env_id, cell.algo)
         if key not in checked:
             try:
-                load_teacher(cell.teacher, env_id=env_id)
+                load_teacher(cell.teacher, env_id=env_id, algorithm=cell.algo)
                 checked[key] = None
             except TeacherError as error:
                 checked[key] = f"teacher: {error}"

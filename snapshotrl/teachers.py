@@ -5,8 +5,9 @@
 
 Sources ``load_teacher`` understands:
 
-* ``builtin``: the TD3 teachers shipped in this package (Hopper-v4, Walker2d-v4,
-  HalfCheetah-v4), trained with ``snapshotrl teacher train``; their cards say how well.
+* ``builtin``: a teacher shipped in this package, trained with ``snapshotrl teacher train``
+  (their cards say how well): the one of the student's algorithm (``algorithm``) where the env
+  has one, else TD3's; ``builtin:<algorithm>`` picks one (:mod:`snapshotrl.builtin`);
 * a path to a model written by our trainers (``model.pt``);
 * a CleanRL ``.cleanrl_model`` file (TD3: a torch-saved tuple of the actor's, qf1's and qf2's
   state dicts), from a path or from the Hugging Face hub as ``hf://<org>/<repo>`` (e.g.
@@ -20,8 +21,7 @@ Sources ``load_teacher`` understands:
   not read here: such a teacher would act on unnormalised observations. Export it without
   ``VecNormalize``, or use our PPO, which saves its statistics in the model.
 
-Values (for Status Classification): TD3 Q1(s, pi(s)); SAC Q(s, a ~ pi(s)) (the minimum of its critics);
-PPO V(s).
+Values (for Status Classification): :data:`VALUES`; a teacher's card says which it has.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from .builtin import BUILTIN_ENVS, builtin_teachers  # noqa: F401 (part of this module's API)
+from .builtin import BUILTIN_ENVS, builtin_source, builtin_teachers, parse_builtin, shipped  # noqa: F401 (part of this module's API)
 from .checks import TRUST_PICKLE_VARIABLE
 from .checks import trust_pickle as trust_pickle_given
 from .errors import SnapshotError
@@ -52,6 +52,15 @@ __all__ = [
     "load_teacher",
     "write_card",
 ]
+
+
+# What a teacher's value(obs) is, by the algorithm that trained it (Status Classification
+# clusters the dataset's states by it); cards written by write_card say it too.
+VALUES = {
+    "td3": "Q1(s, pi(s)): the first critic at the policy's action",
+    "sac": "min(Q1, Q2)(s, pi(s)): the smaller critic at the policy's deterministic action",
+    "ppo": "V(s): the critic, on the observation normalised with the statistics saved with the model",
+}
 
 
 class TeacherError(SnapshotError, ValueError):
@@ -126,20 +135,18 @@ def _sac_teacher(actor_state, qf1_state, qf2_state, env_id, source, card=None) -
     for critic, state in zip(critics, (qf1_state, qf2_state)):
         critic.load_state_dict(state)
         critic.eval()
-    noise = torch.Generator().manual_seed(0)  # value() samples a ~ pi(s): reproducibly
+
+    def deterministic(x: torch.Tensor) -> torch.Tensor:
+        return actor.get_action(x)[2]  # tanh(mean), scaled to the action space
 
     @torch.no_grad()
     def policy(obs: np.ndarray) -> np.ndarray:
-        return actor.get_action(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[2][
-            0
-        ].numpy()
+        return deterministic(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[0].numpy()
 
     @torch.no_grad()
     def value(obs: np.ndarray) -> float:
         x = torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1)
-        mean, log_std = actor(x)
-        sample = mean + log_std.exp() * torch.randn(mean.shape, generator=noise)
-        action = torch.tanh(sample) * actor.action_scale + actor.action_bias
+        action = deterministic(x)
         return float(torch.min(critics[0](x, action), critics[1](x, action))[0, 0])
 
     return Teacher(env_id, "sac", obs_dim, act_dim, policy, value, source, card or {})
@@ -319,7 +326,7 @@ def _load_sb3_trusted(path: Path, env_id: str) -> Teacher:
             return float(policy_net.predict_values(x)[0, 0])
         if kind == "td3":
             return float(policy_net.critic(x, policy_net.actor(x))[0][0, 0])
-        action = policy_net.actor.action_log_prob(x)[0]  # SAC: a ~ pi(s)
+        action = policy_net.actor(x, deterministic=True)  # SAC: its deterministic action
         return float(torch.min(*policy_net.critic(x, action))[0, 0])
 
     obs_dim = int(np.prod(model.observation_space.shape))
@@ -384,9 +391,15 @@ def _env_from_repo(source: str) -> str | None:
 
 
 def load_teacher(
-    source: str | os.PathLike, env_id: str | None = None, trust_pickle: bool | None = None
+    source: str | os.PathLike,
+    env_id: str | None = None,
+    trust_pickle: bool | None = None,
+    algorithm: str | None = None,
 ) -> Teacher:
     """A teacher from ``builtin``, our ``model.pt``, a CleanRL file or ``hf://`` repo, or an SB3 zip.
+
+    ``algorithm`` is the student's: plain ``builtin`` means its algorithm's shipped teacher where
+    the env has one (else TD3's); the teacher's ``source`` then says which (``builtin:ppo``).
 
     No file is unpickled: our models and CleanRL's are read with ``torch.load(weights_only=True)``
     and SB3 zips as :mod:`snapshotrl.sb3_teacher` says. An SB3 zip that cannot be read that way
@@ -397,13 +410,15 @@ def load_teacher(
         TeacherError: unknown source, unreadable file, or (with ``env_id``) a teacher for another env.
     """
     text = str(source)
-    if text == "builtin":
-        shipped = builtin_teachers()
-        if env_id not in shipped:
-            raise TeacherError(
-                f"no built-in teacher for {env_id}; built-in: {', '.join(shipped) or 'none'}"
-            )
-        teacher = _load_own(shipped[env_id])
+    if parse_builtin(text) is not None:
+        if env_id is None:
+            raise TeacherError(f"the {text} teacher needs the env id it is for")
+        try:
+            resolved = builtin_source(env_id, algorithm, text)
+        except ValueError as error:
+            raise TeacherError(str(error)) from None
+        teacher = _load_own(shipped()[(env_id, resolved.split(":", 1)[1])])
+        teacher.source = resolved
     elif text.startswith("hf://"):
         teacher = _load_cleanrl(_hub_file(text), env_id or _env_from_repo(text))
         teacher.source = text
@@ -508,6 +523,7 @@ def write_card(
         "eval_episodes": episodes,
         "eval_return_mean": round(mean, 2),
         "eval_return_std": round(std, 2),
+        "values": VALUES[teacher.algorithm],
         **{key: value for key, value in history.items() if value},
     }
     model_path.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")

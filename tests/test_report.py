@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import shutil
 import subprocess
 import sys
 
@@ -612,3 +613,34 @@ def test_all_steps_counts_the_teachers_steps_too(tmp_path):
         in texts["all-steps"]
     )
     assert "**Steps are the student's environment steps**" in texts["student-steps"]
+
+
+def test_envs_with_no_teacher_to_normalise_with_are_left_out_and_named(tmp_path, capsys):
+    """A report of runs on an env without a built-in teacher (Swimmer-v4) reports the others, and
+    says which env it left out, and why; with only such runs, it is a one-line error."""
+    root = tmp_path / "runs"
+    curve = np.minimum(STEPS / 50_000, 1.0)
+    for method in ("baseline", "s3rl"):
+        write_run(root, "Hopper-v4", method, 1, 0.5 * curve)
+    swimmer = root / "Swimmer-v4__td3__baseline__seed1"
+    shutil.copytree(root / "Hopper-v4__td3__baseline__seed1", swimmer)
+    config = json.loads((swimmer / "config.json").read_text())
+    (swimmer / "config.json").write_text(json.dumps({**config, "env_id": "Swimmer-v4"}))
+    refs = tmp_path / "refs.json"
+    refs.write_text(json.dumps({"Hopper-v4": REFERENCES["Hopper-v4"]}))
+    out = tmp_path / "report"
+    argv = ["report", str(root), "--out", str(out), "--reps", "100", "--references", str(refs)]
+    assert main([*argv, "--no-paper"]) == 0
+    text = (out / "report.md").read_text()
+    assert "**Envs left out (1):** Swimmer-v4 (1 runs): no teacher's return" in text
+    assert "from 2 runs" in text and "| Swimmer-v4 |" not in text
+    # Swimmer's random return was measured and stored; its teacher is still unknown.
+    assert "teacher" not in json.loads(refs.read_text())["Swimmer-v4"]
+    only = tmp_path / "only"
+    shutil.copytree(swimmer, only / swimmer.name)
+    argv = ["report", str(only), "--out", str(tmp_path / "r2"), "--references", str(refs)]
+    assert main(argv) == 2
+    assert (
+        'no teacher\'s return to normalise Swimmer-v4 with: give it in a --references file ({"Swimmer-v4"'
+        in (capsys.readouterr().err)
+    )

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 
 import gymnasium as gym
 import numpy as np
@@ -11,7 +13,7 @@ import torch
 
 pytest.importorskip("torch")
 from snapshotrl.algos.td3 import Actor, QNetwork  # noqa: E402
-from snapshotrl.teachers import TeacherError, load_teacher  # noqa: E402
+from snapshotrl.teachers import TeacherError, builtin_teachers, load_teacher  # noqa: E402
 
 
 @pytest.fixture
@@ -223,6 +225,7 @@ def test_export_the_best_evaluation(tmp_path):
     )
     card = json.loads((tmp_path / "t.json").read_text())
     assert card["steps"] == int(best["step"]) and card["algorithm"] == "sac"
+    assert card["values"].startswith("min(Q1, Q2)(s, pi(s))")  # what Status Classification uses
     assert card["selected"] == (
         f"the best of the run's evaluations (3 episodes every 200 steps): "
         f"{float(best['return_mean']):.1f} at step {best['step']} of the run"
@@ -230,3 +233,192 @@ def test_export_the_best_evaluation(tmp_path):
     assert "trained_from" not in card
     # Only TD3 runs can be exported from their checkpoint.
     assert main(["teacher", "export", str(tmp_path / "run"), "--out", str(tmp_path / "u.pt")]) == 2
+
+
+# --------------------------------------------------------------------------------------
+# Built-in teachers of several algorithms: which one `builtin` means
+
+
+@pytest.fixture
+def shipped_ppo(tmp_path, monkeypatch):
+    """The package's teacher folder as it is once a PPO teacher ships for Hopper-v4: the real
+    TD3 teacher and a (barely trained) PPO one with a card."""
+    from snapshotrl import builtin
+    from snapshotrl.algos.ppo import PPOConfig, train
+
+    folder = tmp_path / "builtin_teachers"
+    folder.mkdir()
+    for name in ("Hopper-v4-td3.pt", "Hopper-v4-td3.json"):
+        shutil.copy(builtin._folder() / name, folder / name)
+    config = PPOConfig(
+        total_timesteps=256,
+        num_steps=128,
+        num_minibatches=2,
+        update_epochs=1,
+        eval_every=128,
+        eval_episodes=1,
+        out=str(tmp_path / "ppo"),
+        progress=False,
+    )
+    shutil.copy(train(config), folder / "Hopper-v4-ppo.pt")
+    card = {"env_id": "Hopper-v4", "algorithm": "ppo", "eval_return_mean": 123.0}
+    (folder / "Hopper-v4-ppo.json").write_text(json.dumps(card))
+    monkeypatch.setattr(builtin, "_folder", lambda: folder)
+    return folder
+
+
+def test_builtin_means_the_students_algorithm_where_the_env_has_one(shipped_ppo):
+    from snapshotrl.builtin import builtin_card
+
+    def source(spec, algorithm):
+        teacher = load_teacher(spec, env_id="Hopper-v4", algorithm=algorithm)
+        assert teacher.algorithm == teacher.source.split(":")[1]
+        return teacher.source
+
+    assert source("builtin", "ppo") == "builtin:ppo"
+    assert source("builtin", "td3") == "builtin:td3"
+    assert source("builtin", "sac") == "builtin:td3"  # none of its own: TD3's
+    assert source("builtin", None) == "builtin:td3"
+    assert source("builtin:ppo", "td3") == "builtin:ppo"  # asked for by name
+    assert source("builtin:td3", "ppo") == "builtin:td3"
+    with pytest.raises(
+        TeacherError,
+        match="no built-in sac teacher for Hopper-v4; built-in for Hopper-v4: ppo, td3",
+    ):
+        load_teacher("builtin:sac", env_id="Hopper-v4")
+    with pytest.raises(TeacherError, match="unknown teacher 'builtin:dqn'"):
+        load_teacher("builtin:dqn", env_id="Hopper-v4")
+    with pytest.raises(TeacherError, match="no built-in teacher for Ant-v4; built-in: Hopper-v4"):
+        load_teacher("builtin", env_id="Ant-v4", algorithm="ppo")
+    assert builtin_teachers("ppo") == {"Hopper-v4": shipped_ppo / "Hopper-v4-ppo.pt"}
+    assert builtin_teachers() == {"Hopper-v4": shipped_ppo / "Hopper-v4-td3.pt"}
+    assert builtin_card("Hopper-v4", "ppo")["eval_return_mean"] == 123.0
+    assert builtin_card("Hopper-v4")["algorithm"] == "td3"  # what reports normalise with
+
+
+def test_a_ppo_teachers_values_are_its_critic_on_normalised_observations(shipped_ppo):
+    from snapshotrl.algos.ppo import Agent, RunningMeanStd, normalize_obs
+
+    state = torch.load(shipped_ppo / "Hopper-v4-ppo.pt", weights_only=True)
+    agent = Agent(11, 3)
+    agent.load_state_dict(state["agent"])
+    rms = RunningMeanStd((11,))
+    rms.load_state_dict(state["obs_rms"])
+    assert rms.count > 100  # learned statistics: normalising changes the observation
+    teacher = load_teacher("builtin", env_id="Hopper-v4", algorithm="ppo")
+    obs = np.random.default_rng(0).normal(1.0, 2.0, 11)
+    with torch.no_grad():
+        expected = float(agent.critic(torch.as_tensor(normalize_obs(obs, rms))[None])[0, 0])
+        raw = float(agent.critic(torch.as_tensor(obs, dtype=torch.float32)[None])[0, 0])
+    assert teacher.value(obs) == pytest.approx(expected, abs=1e-6)
+    assert abs(expected - raw) > 1e-4
+    with torch.no_grad():
+        mean = agent.actor_mean(torch.as_tensor(normalize_obs(obs, rms))[None])[0].numpy()
+    np.testing.assert_allclose(teacher.policy(obs), np.clip(mean, -1, 1), atol=1e-6)
+
+
+def test_runs_record_which_builtin_teacher_they_learned_from(shipped_ppo, tmp_path):
+    """A PPO student's `builtin` is the PPO teacher (sources.json and the dataset say so); a
+    run recorded before, with plain `builtin` (then TD3's), is no longer what a sweep asks for."""
+    from snapshotrl import experiment
+    from snapshotrl.sweep import conflicts, grid, variant_tag
+
+    settings = {
+        "env_id": "Hopper-v4",
+        "method": "s3rl",
+        "seed": 3,
+        "total_timesteps": 256,
+        "num_steps": 128,
+        "num_minibatches": 2,
+        "update_epochs": 1,
+        "eval_every": 128,
+        "eval_episodes": 1,
+        "phase_steps": 128,
+        "progress": False,
+    }
+    (cell,) = grid({"algo": "ppo", "teacher": "builtin", **settings})
+    out = str(tmp_path / "runs")
+    run_dir = experiment.run("ppo", settings, teacher="builtin", out=out, tag=cell.tag)
+    sources = json.loads((run_dir / "sources.json").read_text())
+    assert (sources["requested_teacher"], sources["teacher"]) == ("builtin", "builtin:ppo")
+    assert sources["teacher_card_return"] == 123.0
+    from snapshotrl.dataset import SnapshotDataset
+
+    kept = SnapshotDataset.load(run_dir / "snapshots.npz")
+    assert kept.metadata["collection"]["teacher"] == "builtin:ppo"
+    assert cell.name == run_dir.name and conflicts(cell, out) == []
+    (sources_path := run_dir / "sources.json").write_text(
+        json.dumps({**sources, "teacher": "builtin"})  # as runs before this version wrote it
+    )
+    assert conflicts(cell, out) == ["teacher"]
+    with pytest.raises(ValueError, match="started with teacher 'builtin:td3', not 'builtin:ppo'"):
+        experiment.run("ppo", settings, teacher="builtin", out=out, tag=cell.tag, resume=True)
+    # Results copied in (tools/add_runs.py) get the name of what plain `builtin` was then.
+    from snapshotrl.runs import RunDir
+
+    assert RunDir(run_dir).upgrade_sources() and not RunDir(run_dir).upgrade_sources()
+    assert json.loads(sources_path.read_text())["teacher"] == "builtin:td3"
+    sources_path.write_text(json.dumps(sources))
+    # Tags: the teacher `builtin` means is no variant; another built-in one is.
+    ppo = {"env_id": "Hopper-v4", "method": "s3rl"}
+    assert variant_tag("ppo", ppo, teacher="builtin:ppo") == ""
+    assert variant_tag("ppo", ppo, teacher="builtin:td3") == "teacher-builtin-td3"
+    assert variant_tag("td3", ppo, teacher="builtin:td3") == ""
+
+
+def test_sac_values_are_the_smaller_critic_at_the_deterministic_action(tmp_path):
+    """Ours and SB3's, read safely or with SB3's own loader: the same value of a state however
+    often, and in whatever order, states are valued."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    model = sb3.SAC(
+        "MlpPolicy", gym.make("Pendulum-v1"), device="cpu", seed=0, policy_kwargs={"net_arch": [16]}
+    )
+    model.save(tmp_path / "sac.zip")
+    obs = np.array([0.6, 0.8, -0.3], dtype=np.float32)
+    with torch.no_grad():
+        x = torch.as_tensor(obs)[None]
+        expected = float(
+            torch.min(*model.policy.critic(x, model.policy.actor(x, deterministic=True)))
+        )
+    for trust in (False, True):
+        teacher = load_teacher(tmp_path / "sac.zip", env_id="Pendulum-v1", trust_pickle=trust)
+        first = teacher.value(obs)
+        teacher.value(-obs)
+        assert teacher.value(obs) == first == pytest.approx(expected, abs=1e-5), trust
+
+    from snapshotrl.algos.sac import SACConfig, train
+
+    config = SACConfig(
+        env_id="Pendulum-v1",
+        total_timesteps=300,
+        learning_starts=100,
+        eval_every=300,
+        batch_size=16,
+        out=str(tmp_path / "run"),
+        progress=False,
+    )
+    ours = load_teacher(train(config), env_id="Pendulum-v1")
+    state = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
+    from snapshotrl.algos.sac import Actor, SoftQNetwork
+
+    actor = Actor(3, 1, np.array([-2.0]), np.array([2.0]))
+    actor.load_state_dict(state["actor"])
+    critics = [SoftQNetwork(3, 1), SoftQNetwork(3, 1)]
+    for critic, name in zip(critics, ("qf1", "qf2")):
+        critic.load_state_dict(state[name])
+    with torch.no_grad():
+        action = actor.get_action(x)[2]
+        expected = float(torch.min(critics[0](x, action), critics[1](x, action)))
+    first = ours.value(obs)
+    ours.value(-obs)
+    assert ours.value(obs) == first == pytest.approx(expected, abs=1e-6)
+
+
+def test_every_shipped_card_says_what_its_values_are():
+    from snapshotrl.builtin import shipped
+    from snapshotrl.teachers import VALUES
+
+    for (env_id, algorithm), model in shipped().items():
+        card = json.loads(model.with_suffix(".json").read_text())
+        assert (card["env_id"], card["algorithm"]) == (env_id, algorithm)
+        assert card["values"] == VALUES[algorithm], model.name

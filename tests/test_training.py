@@ -241,6 +241,27 @@ def test_fine_tuning_starts_from_the_model_and_says_so(tmp_path):
     assert np.abs(buffer["actions"].numpy() - policy_actions).max() < 0.6
 
 
+def test_sac_fine_tuning_goes_on_with_the_models_networks_and_entropy_coefficient(tmp_path):
+    first = sac.train(tiny(sac, total_timesteps=600, out=str(tmp_path / "first")))
+    saved = torch.load(first, weights_only=True)
+    assert saved["log_alpha"].item() != 0.0  # autotuned away from alpha = 1
+    config = tiny(sac, total_timesteps=300, init_from=str(first), out=str(tmp_path / "tuned"))
+    tuned = torch.load(sac.train(config), weights_only=True)  # 300 steps: warm-up, no update
+    assert tuned["steps"] == 600 + 300 and tuned["trained_from"] == f"{first} (600 steps)"
+    assert tuned["log_alpha"].item() == saved["log_alpha"].item()
+    for name in ("actor", "qf1", "qf2"):
+        for key, value in saved[name].items():
+            assert torch.equal(tuned[name][key], value), (name, key)
+    # The warm-up acted with the loaded actor (its samples), not with the uniform draws a run
+    # from scratch of the same seed makes.
+    sac.train(tiny(sac, total_timesteps=300, out=str(tmp_path / "scratch")))
+    actions = {
+        run: torch.load(tmp_path / run / "checkpoint.pt", weights_only=True)["buffer"]["actions"]
+        for run in ("tuned", "scratch")
+    }
+    assert not torch.isclose(actions["tuned"][:300], actions["scratch"][:300]).any()
+
+
 @pytest.mark.parametrize(
     "env_id, source, message",
     [

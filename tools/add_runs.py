@@ -8,7 +8,8 @@ done.json, sources.json, snapshots.npz) into RESULTS_FOLDER/<run name>, and appe
 lines of RUNS_FOLDER/sweep_log.jsonl to RESULTS_FOLDER/sweep_log.jsonl. config.json files
 written before snapshotrl stopped recording the output path lose their ``"out"`` entry (the
 machine's path), and an evaluations.csv of older code gets the columns added since
-(``RunDir.upgrade_evaluations``). A run already in RESULTS_FOLDER, by its name or by its
+(``RunDir.upgrade_evaluations``), and a sources.json's plain ``builtin`` teacher is named by
+what it was (``RunDir.upgrade_sources``). A run already in RESULTS_FOLDER, by its name or by its
 results under another name (a run renamed there since), is left alone. Prints what it copied.
 """
 
@@ -58,6 +59,7 @@ def main(source: Path, target: Path) -> int:
                 shutil.copy2(run.root / file, target / name / file)
         strip_machine_paths(target / name / CONFIG)
         RunDir(target / name).upgrade_evaluations()  # columns added since the run's code
+        RunDir(target / name).upgrade_sources()  # plain "builtin" named by what it was
         with (target / "sweep_log.jsonl").open("a") as f:
             f.writelines(line + "\n" for line in lines if json.loads(line).get("name") == name)
         copied.append(name)

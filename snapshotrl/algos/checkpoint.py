@@ -167,6 +167,13 @@ def model_header(
     }
 
 
+def saved_tensor(path: str, name: str) -> torch.Tensor | None:
+    """One entry of a saved model (``log_alpha`` of a SAC model), or None if it has none."""
+    saved = torch.load(path, weights_only=True, map_location="cpu")
+    value = saved.get(name) if isinstance(saved, dict) else None
+    return value if isinstance(value, torch.Tensor) else None
+
+
 def load_initial_networks(
     path: str, algorithm: str, config: Any, networks: dict[str, torch.nn.Module]
 ) -> tuple[int, str]:

@@ -208,6 +208,11 @@ class SACConfig(RunConfig):
     """entropy regularization coefficient (the starting value when autotuned)"""
     autotune: bool = True
     """automatic tuning of the entropy coefficient"""
+    init_from: str = setting("", kind=IDENTITY)
+    """fine-tune the actor and critics of this SAC model.pt (same env): targets start as copies,
+    optimizers and replay buffer fresh, the entropy coefficient where the model left it (alpha
+    for models saved without it), and the learning_starts steps act with the loaded actor
+    instead of at random"""
 
 
 @dataclass
@@ -250,6 +255,14 @@ class PPOConfig(RunConfig):
 
 CONFIGS = {"td3": TD3Config, "sac": SACConfig, "ppo": PPOConfig}
 ALGORITHMS = tuple(CONFIGS)
+
+
+def algorithm_of(config: Any) -> str:
+    """The algorithm a config (TD3Config, SACConfig, PPOConfig) is for."""
+    for algo, kind in CONFIGS.items():
+        if type(config) is kind:
+            return algo
+    raise TypeError(f"{type(config).__name__} is not the config of an algorithm")
 
 
 def config_type(algo: str) -> type:

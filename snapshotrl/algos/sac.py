@@ -200,8 +200,15 @@ def train(
 
     # Built in CleanRL's order from CleanRL's modules, so a seed gives CleanRL's initial weights;
     # the two critics then train stacked as one ensemble (the same arithmetic, fewer calls).
-    actor = Actor(obs_dim, act_dim, low, high).to(device)
+    actor = Actor(obs_dim, act_dim, low, high)
     qf1, qf2 = SoftQNetwork(obs_dim, act_dim), SoftQNetwork(obs_dim, act_dim)
+    init_steps, trained_from, saved_log_alpha = 0, "", None
+    if config.init_from:
+        init_steps, trained_from = checkpoint.load_initial_networks(
+            config.init_from, "sac", config, {"actor": actor, "qf1": qf1, "qf2": qf2}
+        )
+        saved_log_alpha = checkpoint.saved_tensor(config.init_from, "log_alpha")
+    actor = actor.to(device)
     critics, critics_target = (
         CriticEnsemble([qf1, qf2]).to(device),
         CriticEnsemble([qf1, qf2]).to(device),
@@ -219,6 +226,11 @@ def train(
     # Automatic entropy tuning
     target_entropy = -float(act_dim)
     log_alpha = torch.zeros(1, requires_grad=True, device=device)
+    if config.init_from:  # go on with the model's entropy coefficient, not a fresh alpha of 1
+        with torch.no_grad():
+            log_alpha.fill_(
+                float(saved_log_alpha) if saved_log_alpha is not None else np.log(config.alpha)
+            )
     a_optimizer = torch.optim.Adam([log_alpha], lr=config.q_lr)
     # alpha stays a tensor: reading it out with .item() on every update would sync each step
     alpha = (
@@ -255,10 +267,13 @@ def train(
 
     def model(step: int) -> dict:  # the model file's contents
         return {
-            **checkpoint.model_header("sac", config, obs_dim, act_dim, low, high, step),
+            **checkpoint.model_header(
+                "sac", config, obs_dim, act_dim, low, high, init_steps + step, trained_from
+            ),
             "actor": actor.state_dict(),
             "qf1": critics.member_state_dict(0),
             "qf2": critics.member_state_dict(1),
+            "log_alpha": log_alpha.detach().cpu(),  # for --init-from: alpha goes on from here
         }
 
     checkpointer = checkpoint.Checkpointer(
@@ -288,7 +303,7 @@ def train(
         if global_step % config.checkpoint_every == 0 and global_step > start:
             checkpointer.save(global_step, run_files.now() - clock, env, obs)
 
-        if global_step < config.learning_starts:
+        if global_step < config.learning_starts and not config.init_from:
             action = np_rng.uniform(low, high).astype(np.float32)
         else:
             action = explore(obs)

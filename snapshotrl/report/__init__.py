@@ -26,6 +26,7 @@ sweep`` write them) and writes ``report/report.md`` with its tables and PNG figu
 from __future__ import annotations
 
 import json
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -139,12 +140,22 @@ def write_report(
         )
     out.mkdir(parents=True, exist_ok=True)
     references = reference_scores(
-        {r.env_id for r in runs}, references_path or out / "reference_scores.json"
+        {r.env_id for r in runs},
+        references_path or out / "reference_scores.json",
+        skip_missing=True,
     )
+    # An env with no teacher's return cannot be normalised: its runs are left out, and named.
+    left_out = Counter(r.env_id for r in runs if r.env_id not in references)
+    runs = [r for r in runs if r.env_id in references]
+    if not runs:
+        raise ValueError(
+            f"no teacher's return to normalise {', '.join(sorted(left_out))} with: give it in a "
+            f'--references file ({{"{min(left_out)}": {{"teacher": ...}}}})'
+        )
     if x not in X_AXES:
         raise ValueError(f"x must be one of {', '.join(X_AXES)}, got {x!r}")
     paper = paper and x == X_AXES[0]  # the paper's curves are over the student's steps
-    md = header_section(runs, roots, references, reps=reps, command=command, x=x)
+    md = header_section(runs, roots, references, reps=reps, command=command, x=x, left_out=left_out)
     headline: dict[str, Any] = {}
     for algo in sorted({r.algo for r in runs if r.finished}):
         scores = build_scores(runs, references, algo, x=x)

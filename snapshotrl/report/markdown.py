@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -57,8 +57,11 @@ def header_section(
     reps: int,
     command: str,
     x: str = "student-steps",
+    left_out: Mapping[str, int] | None = None,
 ) -> list[str]:
-    """The report's title, how its numbers are made, the references, and the unfinished runs left out."""
+    """The report's title, how its numbers are made, the references, and the runs left out:
+    unfinished ones, and those of the envs in ``left_out`` (env -> its runs; no teacher's return
+    to normalise them with)."""
     unfinished = [r for r in runs if not r.finished]
     md: list[str] = [
         "# snapshotrl report",
@@ -71,7 +74,7 @@ def header_section(
         "## How the numbers are made",
         "",
         "- **Normalised score** = (return − random) / (teacher − random), per env: 0 is random play, "
-        "1 the teacher. `random`: mean return of uniform random actions; `teacher`: the built-in teacher's card "
+        "1 the teacher. `random`: mean return of uniform random actions; `teacher`: the card of the env's built-in teacher, TD3's where it has one "
         "(both below, stored in `reference_scores.json`).",
         "- A run's **score at a step** is its evaluation there (mean of its deterministic evaluation episodes); "
         "its **final score** is the mean of its evaluations in the last 10% of its steps.",
@@ -96,6 +99,14 @@ def header_section(
         ],
         "",
     ]
+    if left_out:
+        md += [
+            f"**Envs left out ({len(left_out)}):** "
+            + ", ".join(f"{e} ({n} runs)" for e, n in sorted(left_out.items()))
+            + ": no teacher's return to normalise their runs with (no built-in teacher; give one "
+            'in a `--references` file, `{"<env>": {"teacher": <return>}}`).',
+            "",
+        ]
     if unfinished:
         md += [
             f"**Not finished, left out ({len(unfinished)}):** "

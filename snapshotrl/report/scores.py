@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..algos.config import ALGORITHMS, config_type, named_settings
-from ..builtin import builtin_teachers
+from ..builtin import builtin_source, builtin_teachers, recorded_teacher
 from ..runs import RunDir
 from ..sweep import variant_tag
 from ..wrappers import METHODS
@@ -125,9 +125,13 @@ def _read_run(run_dir: RunDir, config: dict[str, Any]) -> tuple[Run, dict[str, t
     sources = run_dir.read_sources()
     # The variant comes from what the run *is* (its config), not from its directory's name.
     settings = {k: v for k, v in config.items() if k != "algorithm"}
-    teacher, snapshots = (
-        sources.get("requested_teacher", sources.get("teacher")),
-        sources.get("snapshots"),
+    snapshots = sources.get("snapshots")
+    # A built-in teacher by what it was (plain "builtin" means another for PPO once PPO has
+    # one); with a dataset given, the teacher asked for changes nothing and is kept as it was.
+    teacher = (
+        sources.get("requested_teacher", sources.get("teacher"))
+        if snapshots is not None
+        else recorded_teacher(sources)
     )
     tag = variant_tag(config["algorithm"], settings, teacher, snapshots)
     online, collection = run_dir.teacher_steps(), _collection_steps(run_dir, sources, config)
@@ -256,7 +260,9 @@ def measure_random_return(env_id: str, episodes: int = RANDOM_EPISODES, seed: in
 
 
 def teacher_return(env_id: str) -> float:
-    """The score on the card of the env's built-in teacher."""
+    """The score on the card of the env's built-in teacher: TD3's where the env has one, else
+    the first shipped of SAC's and PPO's (one reference per env, whatever the student's
+    algorithm, so that scores compare across algorithms)."""
     from ..builtin import builtin_card
 
     card = builtin_card(env_id)
@@ -271,14 +277,18 @@ def teacher_return(env_id: str) -> float:
 
 
 def reference_scores(
-    env_ids: Iterable[str], path: str | Path | None = None
+    env_ids: Iterable[str], path: str | Path | None = None, *, skip_missing: bool = False
 ) -> dict[str, dict[str, Any]]:
     """``{env: {"random": r, "teacher": t, ...}}``: read from ``path`` where it has them, measured
-    (random) or read from the built-in teacher's card (teacher) where not, and written back."""
+    (random) or read from the built-in teacher's card (teacher) where not, and written back.
+
+    An env with no teacher's return (none in ``path``, no built-in teacher) is an error, or
+    with ``skip_missing`` left out of the answer (its random return is still stored)."""
     stored: dict[str, dict[str, Any]] = {}
     if path is not None and Path(path).exists():
         stored = json.loads(Path(path).read_text())
     changed = False
+    missing = set()
     for env_id in sorted(set(env_ids)):
         entry = stored.setdefault(env_id, {})
         if "random" not in entry:
@@ -288,9 +298,16 @@ def reference_scores(
             )
             changed = True
         if "teacher" not in entry:
-            entry["teacher"] = teacher_return(env_id)
+            try:
+                entry["teacher"] = teacher_return(env_id)
+            except ValueError:
+                if not skip_missing:
+                    raise
+                missing.add(env_id)
+                continue
             entry["teacher_how"] = (
-                "the built-in teacher's card: 10 deterministic episodes, seeds 0-9"
+                f"the card of the built-in {builtin_source(env_id).split(':')[1].upper()} teacher: "
+                "10 deterministic episodes, seeds 0-9"
             )
             changed = True
         if entry["teacher"] == entry["random"]:
@@ -300,7 +317,7 @@ def reference_scores(
     if changed and path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(json.dumps(stored, indent=2) + "\n")
-    return stored
+    return {env: entry for env, entry in stored.items() if env not in missing}
 
 
 def normalise(returns: np.ndarray, random: float, teacher: float) -> np.ndarray:

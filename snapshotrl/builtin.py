@@ -72,8 +72,11 @@ def builtin_source(env_id: str, algorithm: str | None = None, source: str = BUIL
         ValueError: no such teacher is shipped (the message lists the ones that are).
     """
     asked = parse_builtin(source)
-    if asked is None:
-        raise ValueError(f"{source!r} is not a built-in teacher (builtin or builtin:<algorithm>)")
+    if asked is None or (not asked and source != BUILTIN):
+        raise ValueError(
+            f"{source!r} is not a built-in teacher: builtin, or builtin:<algorithm> with one of "
+            + ", ".join(PREFERRED)
+        )
     have = sorted(algo for env, algo in shipped() if env == env_id)
     if asked:
         if asked not in PREFERRED:

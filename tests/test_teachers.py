@@ -288,6 +288,8 @@ def test_builtin_means_the_students_algorithm_where_the_env_has_one(shipped_ppo)
         load_teacher("builtin:sac", env_id="Hopper-v4")
     with pytest.raises(TeacherError, match="unknown teacher 'builtin:dqn'"):
         load_teacher("builtin:dqn", env_id="Hopper-v4")
+    with pytest.raises(TeacherError, match="'builtin:' is not a built-in teacher"):
+        load_teacher("builtin:", env_id="Hopper-v4")
     with pytest.raises(TeacherError, match="no built-in teacher for Ant-v4; built-in: Hopper-v4"):
         load_teacher("builtin", env_id="Ant-v4", algorithm="ppo")
     assert builtin_teachers("ppo") == {"Hopper-v4": shipped_ppo / "Hopper-v4-ppo.pt"}

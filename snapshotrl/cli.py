@@ -184,6 +184,11 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="make the teacher the run's best evaluation, not its last step",
     )
+    teacher_commands.add_parser(
+        "list",
+        help="the teachers shipped with the package, their scores, and which one "
+        "`--teacher builtin` gives each algorithm",
+    )
     teacher_export = teacher_commands.add_parser(
         "export",
         help="turn a (possibly still running) run's latest checkpoint or best model into a teacher "
@@ -442,9 +447,9 @@ def _demo(args: argparse.Namespace) -> int:
         )
     from .teachers import load_teacher
 
-    teacher = load_teacher(args.teacher, env_id=args.env)
+    teacher = load_teacher(args.teacher, env_id=args.env, algorithm="td3")  # its students are TD3
     card = teacher.card
-    label = f"TD3 teacher {args.teacher}" + (
+    label = f"{teacher.algorithm.upper()} teacher {teacher.source}" + (
         f" (scores {card['eval_return_mean']:.0f} ± {card['eval_return_std']:.0f} after {card['steps']:,} steps)"
         if card
         else ""
@@ -463,6 +468,27 @@ def _demo(args: argparse.Namespace) -> int:
         return 1
     run_training_demo(args.env, args.teacher, args.seed, out / "runs", args.total_timesteps)
     return 0
+
+
+def _teacher_list() -> None:
+    import json
+
+    from .algos.config import ALGORITHMS
+    from .builtin import builtin_source, shipped
+
+    print("| env | teacher | steps | return (card) | `--teacher builtin` for |")
+    print("|---|---|---|---|---|")
+    for (env_id, algo), model in sorted(shipped().items()):
+        card_path = model.with_suffix(".json")
+        card = json.loads(card_path.read_text()) if card_path.exists() else {}
+        score = f"{card['eval_return_mean']:.0f}" if "eval_return_mean" in card else "no score"
+        if "eval_return_std" in card:
+            score += f" ± {card['eval_return_std']:.0f}"
+        if "eval_episodes" in card:
+            score += f" ({card['eval_episodes']} episodes)"
+        students = [a for a in ALGORITHMS if builtin_source(env_id, a) == f"builtin:{algo}"]
+        steps = f"{card['steps']:,}" if "steps" in card else "?"
+        print(f"| {env_id} | builtin:{algo} | {steps} | {score} | {', '.join(students)} |")
 
 
 def _teacher_export(args: argparse.Namespace) -> None:
@@ -554,6 +580,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             _report(args)
         elif args.command == "teacher" and args.teacher_command == "train":
             _teacher_train(args)
+        elif args.command == "teacher" and args.teacher_command == "list":
+            _teacher_list()
         elif args.command == "teacher":
             _teacher_export(args)
         return 0

@@ -267,7 +267,7 @@ def shipped_ppo(tmp_path, monkeypatch):
     return folder
 
 
-def test_builtin_means_the_students_algorithm_where_the_env_has_one(shipped_ppo):
+def test_builtin_means_the_students_algorithm_where_the_env_has_one(shipped_ppo, capsys):
     from snapshotrl.builtin import builtin_card
 
     def source(spec, algorithm):
@@ -296,6 +296,13 @@ def test_builtin_means_the_students_algorithm_where_the_env_has_one(shipped_ppo)
     assert builtin_teachers() == {"Hopper-v4": shipped_ppo / "Hopper-v4-td3.pt"}
     assert builtin_card("Hopper-v4", "ppo")["eval_return_mean"] == 123.0
     assert builtin_card("Hopper-v4")["algorithm"] == "td3"  # what reports normalise with
+    from snapshotrl.cli import main
+
+    assert main(["teacher", "list"]) == 0
+    rows = capsys.readouterr().out.splitlines()[2:]
+    assert [r.split(" | ")[1] for r in rows] == ["builtin:ppo", "builtin:td3"]
+    assert rows[0].endswith("| ? | 123 | ppo |")  # a card with only a score
+    assert rows[1].endswith("| td3, sac |")
 
 
 def test_a_ppo_teachers_values_are_its_critic_on_normalised_observations(shipped_ppo):

@@ -308,8 +308,21 @@ def _collect(args: argparse.Namespace) -> None:
 
 
 def _train(args: argparse.Namespace) -> None:
+    from .builtin import parse_builtin, resolve
     from .experiment import run
+    from .wrappers import method_settings
 
+    uses = method_settings(args.method) or {}
+    if (uses.get("snapshots") or uses.get("jump_start")) and args.snapshots is None:
+        if parse_builtin(args.teacher) == "":  # plain builtin: say so when it is not the algo's
+            with contextlib.suppress(ValueError):  # none at all: the run says so
+                used = resolve(args.teacher, args.env_id, args.algo)
+                if used != f"builtin:{args.algo}":
+                    print(
+                        f"teacher: {used} (no {args.algo} teacher is shipped for {args.env_id}; "
+                        f"snapshotrl teacher list)",
+                        file=sys.stderr,
+                    )
     run_dir = run(
         args.algo,
         _run_settings(args),

@@ -431,3 +431,17 @@ def test_every_shipped_card_says_what_its_values_are():
         card = json.loads(model.with_suffix(".json").read_text())
         assert (card["env_id"], card["algorithm"]) == (env_id, algorithm)
         assert card["values"] == VALUES[algorithm], model.name
+
+
+def test_train_says_when_builtin_falls_back_to_another_algorithms_teacher(tmp_path, capsys):
+    from snapshotrl.cli import main
+
+    argv = ["train", "--env", "Hopper-v4", "--method", "s3rl", "--total-timesteps", "200"]
+    argv += ["--set", "learning_starts=200", "--eval-every", "200", "--eval-episodes", "1"]
+    argv += ["--no-progress", "--out", str(tmp_path)]
+    assert main([*argv, "--algo", "sac"]) == 0
+    assert (
+        "teacher: builtin:td3 (no sac teacher is shipped for Hopper-v4" in capsys.readouterr().err
+    )
+    assert main([*argv, "--algo", "td3"]) == 0
+    assert "teacher:" not in capsys.readouterr().err  # its own algorithm's: nothing to say

@@ -204,6 +204,12 @@ def _parser() -> argparse.ArgumentParser:
         "instead of the latest checkpoint (TD3 runs only)",
     )
     teacher_export.add_argument(
+        "--step",
+        type=int,
+        help="the model of the run's evaluation at this step, kept by a run trained with "
+        "--keep-models (any algorithm)",
+    )
+    teacher_export.add_argument(
         "--out", required=True, help="model file to write, e.g. hopper-td3.pt"
     )
     teacher_export.add_argument(
@@ -511,7 +517,7 @@ def _teacher_export(args: argparse.Namespace) -> None:
 
     from .teachers import export_checkpoint, load_teacher, write_card
 
-    model = export_checkpoint(args.run, args.out, best=args.best)
+    model = export_checkpoint(args.run, args.out, best=args.best, step=args.step)
     saved = torch.load(model, weights_only=True)
     teacher = load_teacher(model, env_id=saved["env_id"])
     card = write_card(

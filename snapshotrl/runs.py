@@ -11,6 +11,7 @@ runs through this module::
         snapshots.npz     the dataset it trained with (snapshot methods)
         checkpoint.pt     everything needed to resume exactly (algos/checkpoint.py)
         model.pt          the model at the last step; best_model.pt: at its best evaluation
+        models/           with keep_models: model_<step>.pt, the model of those evaluations
         done.json         written last, when the run got to its total_timesteps
         tb/               TensorBoard scalars
         .lock             held while a process trains here
@@ -48,6 +49,7 @@ SNAPSHOTS = "snapshots.npz"
 CHECKPOINT = "checkpoint.pt"
 MODEL = "model.pt"
 BEST_MODEL = "best_model.pt"
+MODELS = "models"
 DONE = "done.json"
 TENSORBOARD = "tb"
 LOCK = ".lock"
@@ -111,11 +113,16 @@ class RunDir:
         self.checkpoint = self.root / CHECKPOINT
         self.model = self.root / MODEL
         self.best_model = self.root / BEST_MODEL
+        self.models = self.root / MODELS
         self.done = self.root / DONE
         self.tensorboard = self.root / TENSORBOARD
 
     def __repr__(self) -> str:
         return f"RunDir({str(self.root)!r})"
+
+    def kept_model(self, step: int) -> Path:
+        """The model of the evaluation at ``step``, kept with ``keep_models``."""
+        return self.models / f"model_{int(step)}.pt"
 
     # config.json, sources.json, versions.json, done.json
 

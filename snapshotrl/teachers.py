@@ -454,15 +454,34 @@ def evaluate_teacher(teacher: Teacher, episodes: int = 10, seed: int = 0) -> tup
 
 
 def export_checkpoint(
-    run_dir: str | os.PathLike, out: str | os.PathLike, best: bool = False
+    run_dir: str | os.PathLike,
+    out: str | os.PathLike,
+    best: bool = False,
+    step: int | None = None,
 ) -> Path:
     """Turn a run into a teacher model file: its latest checkpoint (TD3; for a run still
-    going), or with ``best`` the model of its best evaluation so far (any algorithm)."""
+    going), with ``best`` the model of its best evaluation so far, or with ``step`` the model
+    of its evaluation at that step, kept with ``keep_models`` (any algorithm)."""
     from .algos.checkpoint import save_atomic
 
     run, out = RunDir(run_dir), Path(out)
     run_dir = run.root
-    if best:
+    if best and step is not None:
+        raise TeacherError("give --best or --step, not both")
+    if step is not None:
+        path = run.kept_model(step)
+        if not path.exists():
+            kept = sorted(int(p.stem.split("_")[1]) for p in run.models.glob("model_*.pt"))
+            raise TeacherError(
+                f"{run_dir} kept no model at step {step}; "
+                + (
+                    f"it kept: {', '.join(map(str, kept))}"
+                    if kept
+                    else "it kept none (train with --keep-models N)"
+                )
+            )
+        model = torch.load(path, weights_only=True, map_location="cpu")
+    elif best:
         path = run.best_model
         if not path.exists():
             raise TeacherError(

@@ -445,3 +445,39 @@ def test_train_says_when_builtin_falls_back_to_another_algorithms_teacher(tmp_pa
     )
     assert main([*argv, "--algo", "td3"]) == 0
     assert "teacher:" not in capsys.readouterr().err  # its own algorithm's: nothing to say
+
+
+def test_teachers_of_several_levels_from_one_run(tmp_path, capsys):
+    """keep_models keeps the model of every evaluation at its multiples; `teacher export --step`
+    makes any of them a teacher, with a card that says where it came from."""
+    from snapshotrl.algos.td3 import TD3Config, train
+    from snapshotrl.cli import main
+
+    config = TD3Config(
+        total_timesteps=600,
+        learning_starts=200,
+        eval_every=100,
+        eval_episodes=1,
+        keep_models=200,
+        batch_size=32,
+        out=str(tmp_path / "run"),
+        progress=False,
+    )
+    train(config)
+    kept = sorted(p.name for p in (tmp_path / "run" / "models").iterdir())
+    assert kept == ["model_0.pt", "model_200.pt", "model_400.pt", "model_600.pt"]
+    with open(tmp_path / "run" / "evaluations.csv") as f:
+        at_400 = next(r for r in f.read().splitlines() if r.startswith("400,")).split(",")[1]
+    argv = ["teacher", "export", str(tmp_path / "run"), "--out", str(tmp_path / "t400.pt")]
+    assert main([*argv, "--step", "400", "--episodes", "2"]) == 0
+    card = json.loads((tmp_path / "t400.json").read_text())
+    assert card["steps"] == 400 and card["selected"] == (
+        f"the model at step 400 of the run, which scored {float(at_400):.1f} on its 1 "
+        "evaluation episodes there"
+    )
+    assert load_teacher(tmp_path / "t400.pt", env_id="Hopper-v4").algorithm == "td3"
+    saved = torch.load(tmp_path / "run" / "models" / "model_400.pt", weights_only=True)
+    exported = torch.load(tmp_path / "t400.pt", weights_only=True)
+    assert all(torch.equal(v, saved["actor"][k]) for k, v in exported["actor"].items())
+    assert main([*argv, "--step", "300"]) == 2
+    assert "kept no model at step 300; it kept: 0, 200, 400, 600" in capsys.readouterr().err

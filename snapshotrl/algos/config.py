@@ -134,6 +134,9 @@ class RunConfig:
     """deterministic episodes per evaluation"""
     checkpoint_every: int = setting(25_000, kind=PROTOCOL)
     """save a checkpoint every this many steps"""
+    keep_models: int = setting(0, kind=EXECUTION, minimum=0)
+    """keep the model of every evaluation at a multiple of this many steps, in
+    models/model_<step>.pt (0: none): teachers of several levels from one run"""
     out: str = setting("runs/run", kind=EXECUTION, recorded=False)
     """directory of the run's files"""
     device: str = setting("cpu", kind=EXECUTION)

@@ -48,6 +48,8 @@ class Evaluations:
     With ``model`` (step -> the model file's contents), the model of the best evaluation so
     far is kept in ``best_model.pt``: off-policy learners on Hopper and Walker2d often score
     far lower at the end of a run than at their best, and a teacher is wanted at its best.
+    With ``keep_models`` too, the model of every evaluation at a multiple of it is kept in
+    ``models/`` (teachers of several levels from one run).
     """
 
     def __init__(
@@ -84,6 +86,15 @@ class Evaluations:
         self.done.add(step)
         self._curriculum(step)
         self.progress.last_eval = float(returns.mean())
+        keep = getattr(self.config, "keep_models", 0)
+        if self.model is not None and keep and step % keep == 0:
+            path = self.files.dir.kept_model(step)
+            path.parent.mkdir(exist_ok=True)
+            selected = (
+                f"the model at step {step} of the run, which scored {returns.mean():.1f} on its "
+                f"{self.config.eval_episodes} evaluation episodes there"
+            )
+            save_atomic({**self.model(step), "selected": selected}, path)
         if self.model is not None and returns.mean() > self.best:
             self.best = float(returns.mean())
             selected = (

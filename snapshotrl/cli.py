@@ -62,15 +62,22 @@ def _parser() -> argparse.ArgumentParser:
     inspect = commands.add_parser("inspect", help="print what a snapshot dataset file holds")
     inspect.add_argument("path", help="a dataset written by SnapshotDataset.save")
 
+    other_sources = (
+        "builtin:<td3|sac|ppo> (that shipped teacher), a model.pt, a .cleanrl_model, "
+        "hf://<org>/<repo>, or an SB3 .zip"
+    )
     teacher_source = (
         "builtin (the shipped teacher of the student's algorithm where the env has one, else "
-        "TD3's), builtin:<td3|sac|ppo> (that one), a model.pt, a .cleanrl_model, "
-        "hf://<org>/<repo>, or an SB3 .zip"
+        "the first shipped of TD3's, SAC's, PPO's), " + other_sources
     )
     collect = commands.add_parser("collect", help="collect a teacher's snapshot dataset")
     _add_trust_pickle(collect)
     collect.add_argument("--env", required=True, help="env id, e.g. Hopper-v4")
-    collect.add_argument("--teacher", required=True, help=teacher_source)
+    collect.add_argument(
+        "--teacher",
+        required=True,
+        help="builtin (the first shipped for the env of TD3's, SAC's, PPO's), " + other_sources,
+    )
     collect.add_argument("--episodes", type=_positive, default=10, help="default: %(default)s")
     collect.add_argument("--every", type=_positive, default=10, help="default: %(default)s")
     collect.add_argument("--seed", type=int, default=0, help="default: %(default)s")
@@ -304,11 +311,11 @@ def _collect(args: argparse.Namespace) -> None:
         seed=args.seed,
         progress=True,
     )
-    ds.metadata["collection"]["teacher"] = args.teacher
+    ds.metadata["collection"]["teacher"] = teacher.source  # a built-in one by its full name
     ds.save(args.out)
     returns = ds.episode_returns
     print(
-        f"{args.out}: {len(ds)} snapshots from {len(returns)} episodes of {args.teacher} on {args.env} "
+        f"{args.out}: {len(ds)} snapshots from {len(returns)} episodes of {teacher.source} on {args.env} "
         f"(return {returns.mean():.1f} ± {returns.std():.1f})"
     )
 

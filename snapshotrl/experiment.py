@@ -94,7 +94,7 @@ def sources_record(
         "teacher": teacher,
         "snapshots": snapshots,
     }
-    if teacher is not None and snapshots is None:
+    if teacher is not None:
         with contextlib.suppress(ValueError):  # not shipped: the run fails on loading it
             record["teacher"] = builtin.resolve(teacher, env_id, algo_config.algorithm_of(config))
     for key, value in (("requested_teacher_file", teacher), ("snapshots_file", snapshots)):

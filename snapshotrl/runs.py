@@ -249,12 +249,12 @@ class RunDir:
     def upgrade_sources(self) -> bool:
         """Name the built-in teacher of a ``sources.json`` written when plain ``builtin`` could
         only mean TD3's by what it was (``builtin:td3``). Returns whether the file changed."""
-        from .builtin import BUILTIN, recorded_teacher
+        from .builtin import BUILTIN, LEGACY_BUILTIN
 
         sources = self.read_sources()
         if sources.get("teacher") != BUILTIN:
             return False
-        self.write_sources({**sources, "teacher": recorded_teacher(sources)})
+        self.write_sources({**sources, "teacher": LEGACY_BUILTIN})
         return True
 
     def curve(self) -> tuple[list[int], list[float], list[float]]:

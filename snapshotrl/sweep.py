@@ -105,8 +105,10 @@ class Cell:
     def key(self) -> str:
         """The run's identity: its whole config (a setting left out is its default)."""
         settings = {**defaults_of(self.algo), **self.settings}
+        # builtin:<its own algorithm> is the cell plain builtin is (one directory, one run)
+        teacher = builtin.BUILTIN if _default_teacher(self.teacher, self.algo) else self.teacher
         return json.dumps(
-            [self.algo, settings, self.teacher, self.snapshots], sort_keys=True, default=str
+            [self.algo, settings, teacher, self.snapshots], sort_keys=True, default=str
         )
 
 
@@ -190,24 +192,20 @@ def variant_tag(
         for k, v in sorted(settings.items())
         if k in tagged and k not in unused and v != defaults[k]
     ]
-    if "teacher" not in unused and not _default_teacher(teacher, settings.get("env_id"), algo):
+    if "teacher" not in unused and not _default_teacher(teacher, algo):
         parts.append(f"teacher-{_slug(teacher)}")
     if "snapshots" not in unused and snapshots is not None:
         parts.append(f"snapshots-{_slug(snapshots)}")
     return "__".join(parts)
 
 
-def _default_teacher(teacher: str | None, env_id: str | None, algo: str) -> bool:
-    """Whether ``teacher`` is no teacher, plain ``builtin``, or the built-in teacher that plain
-    ``builtin`` means for ``algo`` on ``env_id`` (``builtin:td3`` for TD3): one a tag leaves out."""
-    if teacher is None or teacher == builtin.BUILTIN:
-        return True
-    if builtin.parse_builtin(teacher) is None or env_id is None:
-        return False
-    try:
-        return teacher == builtin.builtin_source(env_id, algo)
-    except ValueError:
-        return False
+def _default_teacher(teacher: str | None, algo: str) -> bool:
+    """Whether ``teacher`` is no teacher, plain ``builtin``, or ``builtin:<algo>``, the student's
+    own algorithm's: one a tag leaves out. The rule does not look at which teachers are
+    shipped, so a name never changes when one more is (a PPO student that ``builtin`` gave
+    TD3's teacher, before PPO had one, is told apart by the sweep's and the report's checks of
+    what the run recorded, not by its name)."""
+    return teacher is None or teacher in (builtin.BUILTIN, f"{builtin.BUILTIN}:{algo}")
 
 
 def grid(spec: dict[str, Any]) -> list[Cell]:
@@ -442,7 +440,7 @@ def _log(out: Path, outcome: dict[str, Any]) -> None:
         f.write(json.dumps({"time": time.strftime("%Y-%m-%dT%H:%M:%S"), **outcome}) + "\n")
 
 
-def preflight(cell: Cell, checked: dict[tuple[str, str], str | None] | None = None) -> str | None:
+def preflight(cell: Cell, checked: dict[tuple[str, ...], str | None] | None = None) -> str | None:
     """Why the cell's run would fail at its start (an unknown env id, a missing or wrong
     teacher, a missing snapshot file), or None: checked before Ray starts, so a typo costs
     seconds, not a run per cell. Hub teachers (``hf://``) are left to the run itself."""
@@ -562,7 +560,7 @@ def run_sweep(
     cells = list(cells)
     result = SweepResult()
     todo = []
-    checked: dict[tuple[str, str], str | None] = {}
+    checked: dict[tuple[str, ...], str | None] = {}
     for cell in cells:
         state = status(cell, out)
         if state == "done":

@@ -367,12 +367,23 @@ def test_runs_record_which_builtin_teacher_they_learned_from(shipped_ppo, tmp_pa
 
     assert RunDir(run_dir).upgrade_sources() and not RunDir(run_dir).upgrade_sources()
     assert json.loads(sources_path.read_text())["teacher"] == "builtin:td3"
+    # A run from a dataset, asked for no teacher: its dataset's plain builtin is TD3's too.
+    sources_path.write_text(json.dumps({"requested_teacher": None, "teacher": "builtin"}))
+    assert RunDir(run_dir).upgrade_sources()
+    assert json.loads(sources_path.read_text()) == {
+        "requested_teacher": None,
+        "teacher": "builtin:td3",
+    }
     sources_path.write_text(json.dumps(sources))
-    # Tags: the teacher `builtin` means is no variant; another built-in one is.
+    # Tags: builtin, or the built-in teacher of the student's own algorithm, is no variant;
+    # another built-in one is, whatever is shipped (names never change when a teacher ships).
     ppo = {"env_id": "Hopper-v4", "method": "s3rl"}
     assert variant_tag("ppo", ppo, teacher="builtin:ppo") == ""
     assert variant_tag("ppo", ppo, teacher="builtin:td3") == "teacher-builtin-td3"
     assert variant_tag("td3", ppo, teacher="builtin:td3") == ""
+    assert variant_tag("sac", ppo, teacher="builtin:sac") == ""  # none shipped: still no tag
+    both = grid({"env": "Hopper-v4", "method": "s3rl", "teacher": ["builtin", "builtin:td3"]})
+    assert [c.name for c in both] == ["Hopper-v4__td3__s3rl__seed1"]  # one teacher, one cell
 
 
 def test_sac_values_are_the_smaller_critic_at_the_deterministic_action(tmp_path):

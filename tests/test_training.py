@@ -219,7 +219,7 @@ def test_train_cli_jsrl_records_the_teachers_steps(tmp_path):
 def test_fine_tuning_starts_from_the_model_and_says_so(tmp_path):
     from snapshotrl.teachers import builtin_teachers, load_teacher
 
-    start = builtin_teachers()["Hopper-v4"]
+    start = builtin_teachers("td3")["Hopper-v4"]
     teacher = load_teacher(start)
     config = td3.TD3Config(
         **{**TINY, "total_timesteps": 300}, init_from=str(start), out=str(tmp_path)
@@ -260,6 +260,9 @@ def test_sac_fine_tuning_goes_on_with_the_models_networks_and_entropy_coefficien
         for run in ("tuned", "scratch")
     }
     assert not torch.isclose(actions["tuned"][:300], actions["scratch"][:300]).any()
+    # Without autotune, a model keeps the coefficient it used: alpha, not the idle log_alpha.
+    fixed = sac.train(tiny(sac, total_timesteps=300, autotune=False, out=str(tmp_path / "fixed")))
+    assert torch.load(fixed, weights_only=True)["log_alpha"].item() == pytest.approx(np.log(0.2))
 
 
 @pytest.mark.parametrize(
@@ -280,7 +283,7 @@ def test_fine_tuning_refuses_models_that_do_not_fit(tmp_path, env_id, source, me
         path = tmp_path / "model.pt"
         path.write_text("not a model")
     else:
-        path = builtin_teachers().get(source, tmp_path / "missing.pt")
+        path = builtin_teachers("td3").get(source, tmp_path / "missing.pt")
     with pytest.raises((ValueError, FileNotFoundError), match=message):
         td3.train(
             td3.TD3Config(

@@ -12,6 +12,7 @@
 #                                            # stages: its learning rate anneals over the run)
 # Then: snapshotrl teacher export runs/teachers/<stage>/<env> --best \
 #         --out snapshotrl/builtin_teachers/<env>-<algo>.pt
+# (the ppo stage's runs are in runs/teachers/ppo-seed<seed>/<env>)
 set -e
 cd "$(dirname "$0")/.."
 stage=${1:?usage: $0 scratch|continue|ppo ENV...}; shift

@@ -208,14 +208,15 @@ class SACConfig(RunConfig):
     target_network_frequency: int = 1
     """the frequency of updates of the target networks"""
     alpha: float = 0.2
-    """entropy regularization coefficient (the starting value when autotuned)"""
+    """entropy regularization coefficient, without autotune (autotuning starts from 1, as
+    CleanRL's does; a fine-tuned model's from where it left it)"""
     autotune: bool = True
     """automatic tuning of the entropy coefficient"""
     init_from: str = setting("", kind=IDENTITY)
     """fine-tune the actor and critics of this SAC model.pt (same env): targets start as copies,
     optimizers and replay buffer fresh, the entropy coefficient where the model left it (alpha
-    for models saved without it), and the learning_starts steps act with the loaded actor
-    instead of at random"""
+    for models saved before it was kept), and the learning_starts steps act with the loaded
+    actor instead of at random"""
 
 
 @dataclass

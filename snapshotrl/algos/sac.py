@@ -273,7 +273,10 @@ def train(
             "actor": actor.state_dict(),
             "qf1": critics.member_state_dict(0),
             "qf2": critics.member_state_dict(1),
-            "log_alpha": log_alpha.detach().cpu(),  # for --init-from: alpha goes on from here
+            # for --init-from: the entropy coefficient goes on from the one this model used
+            "log_alpha": log_alpha.detach().cpu()
+            if config.autotune
+            else torch.tensor([float(np.log(config.alpha))]),
         }
 
     checkpointer = checkpoint.Checkpointer(

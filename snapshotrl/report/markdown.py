@@ -103,7 +103,8 @@ def header_section(
         md += [
             f"**Envs left out ({len(left_out)}):** "
             + ", ".join(f"{e} ({n} runs)" for e, n in sorted(left_out.items()))
-            + ": no teacher's return to normalise their runs with (no built-in teacher; give one "
+            + ": no teacher's return to normalise their runs with (no built-in teacher with a "
+            "score on its card; give one "
             'in a `--references` file, `{"<env>": {"teacher": <return>}}`).',
             "",
         ]

@@ -60,8 +60,14 @@ def main(source: Path, target: Path) -> int:
         strip_machine_paths(target / name / CONFIG)
         RunDir(target / name).upgrade_evaluations()  # columns added since the run's code
         RunDir(target / name).upgrade_sources()  # plain "builtin" named by what it was
-        with (target / "sweep_log.jsonl").open("a") as f:
-            f.writelines(line + "\n" for line in lines if json.loads(line).get("name") == name)
+        target_log = target / "sweep_log.jsonl"
+        present = set(target_log.read_text().splitlines()) if target_log.exists() else set()
+        with target_log.open("a") as f:  # a line already there is an earlier run of that name's
+            f.writelines(
+                line + "\n"
+                for line in lines
+                if json.loads(line).get("name") == name and line not in present
+            )
         copied.append(name)
     print("\n".join(copied) or "nothing new")
     return 0

@@ -428,6 +428,7 @@ def _teacher_train(args: argparse.Namespace) -> None:
 
     from .algos.config import config_type
     from .experiment import algorithm, check_can_start, make_config
+    from .runs import RunDir
     from .teachers import export_checkpoint, load_teacher, write_card
 
     _, train = algorithm(args.algo)
@@ -451,6 +452,7 @@ def _teacher_train(args: argparse.Namespace) -> None:
         seed=config.seed,  # PPO: whole rollouts
         trained_from=saved.get("trained_from", ""),
         selected=saved.get("selected", ""),
+        trained_with=RunDir(args.out).trained_with(),
     )
     print(
         f"{model}: {card['eval_return_mean']:.1f} ± {card['eval_return_std']:.1f} over "
@@ -522,6 +524,7 @@ def _teacher_export(args: argparse.Namespace) -> None:
 
     import torch
 
+    from .runs import RunDir
     from .teachers import export_checkpoint, load_teacher, write_card
 
     model = export_checkpoint(args.run, args.out, best=args.best, step=args.step)
@@ -535,6 +538,7 @@ def _teacher_export(args: argparse.Namespace) -> None:
         episodes=args.episodes,
         trained_from=saved.get("trained_from", ""),
         selected=saved.get("selected", ""),
+        trained_with=RunDir(args.run).trained_with(),
     )
     print(f"{model}: {json.dumps(card)}")
 

@@ -148,6 +148,20 @@ class RunDir:
         self.root.mkdir(parents=True, exist_ok=True)
         write_atomic(self.config, json.dumps(record, indent=2, default=str))
 
+    def read_versions(self) -> dict[str, Any]:
+        return _read_json(self.versions) or {}
+
+    def trained_with(self) -> str:
+        """What code made the run, from its versions.json: ``snapshotrl 0.1.0 at commit
+        95225ee``, or "" where it does not say."""
+        versions = self.read_versions()
+        if "snapshotrl" not in versions:
+            return ""
+        commit = versions.get("snapshotrl_commit")
+        return f"snapshotrl {versions['snapshotrl']}" + (
+            f" at commit {commit[:7]}" if commit else ""
+        )
+
     def read_sources(self) -> dict[str, Any]:
         return _read_json(self.sources) or {}
 

@@ -482,6 +482,7 @@ def test_teachers_of_several_levels_from_one_run(tmp_path, capsys):
     argv = ["teacher", "export", str(tmp_path / "run"), "--out", str(tmp_path / "t400.pt")]
     assert main([*argv, "--step", "400", "--episodes", "2"]) == 0
     card = json.loads((tmp_path / "t400.json").read_text())
+    assert card["trained_with"].startswith("snapshotrl ")  # the code that made it
     assert card["steps"] == 400 and card["selected"] == (
         f"the model at step 400 of the run, which scored {float(at_400):.1f} on its 1 "
         "evaluation episodes there"

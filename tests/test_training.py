@@ -359,6 +359,7 @@ def test_a_resume_under_other_code_keeps_the_versions_the_run_started_with(tmp_p
     settings = {"env_id": "Hopper-v4", **TINY, "total_timesteps": 300}
     td3.train(td3.TD3Config(**settings, out=str(tmp_path)))
     started = json.loads((tmp_path / "versions.json").read_text())
+    assert isinstance(started["cpu"], str)  # a seed's curve is the same on its kind of CPU only
     td3.train(td3.TD3Config(**{**settings, "total_timesteps": 600}, out=str(tmp_path)), resume=True)
     assert (
         json.loads((tmp_path / "versions.json").read_text()) == started

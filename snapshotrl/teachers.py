@@ -7,7 +7,8 @@ Sources ``load_teacher`` understands:
 
 * ``builtin``: a teacher shipped in this package, trained with ``snapshotrl teacher train``
   (their cards say how well): the one of the student's algorithm (``algorithm``) where the env
-  has one, else TD3's; ``builtin:<algorithm>`` picks one (:mod:`snapshotrl.builtin`);
+  has one, else the first shipped of TD3's, SAC's, PPO's; ``builtin:<algorithm>`` picks one
+  (:mod:`snapshotrl.builtin`);
 * a path to a model written by our trainers (``model.pt``);
 * a CleanRL ``.cleanrl_model`` file (TD3: a torch-saved tuple of the actor's, qf1's and qf2's
   state dicts), from a path or from the Hugging Face hub as ``hf://<org>/<repo>`` (e.g.
@@ -37,7 +38,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from .builtin import BUILTIN_ENVS, builtin_source, builtin_teachers, parse_builtin, shipped  # noqa: F401 (part of this module's API)
+from .builtin import BUILTIN_ENVS, builtin_model, builtin_source, builtin_teachers, parse_builtin  # noqa: F401 (part of this module's API)
 from .checks import TRUST_PICKLE_VARIABLE
 from .checks import trust_pickle as trust_pickle_given
 from .errors import SnapshotError
@@ -417,7 +418,7 @@ def load_teacher(
             resolved = builtin_source(env_id, algorithm, text)
         except ValueError as error:
             raise TeacherError(str(error)) from None
-        teacher = _load_own(shipped()[(env_id, resolved.split(":", 1)[1])])
+        teacher = _load_own(builtin_model(env_id, algorithm, text))
         teacher.source = resolved
     elif text.startswith("hf://"):
         teacher = _load_cleanrl(_hub_file(text), env_id or _env_from_repo(text))

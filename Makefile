@@ -14,6 +14,10 @@ STAMP := $(VENV)/.installed
 TORCH := $(shell sed -n 's/^torch==//p' constraints.txt)
 PIP := $(BIN)/python -m pip --disable-pip-version-check
 
+# The tests run on every core (pytest-xdist): `make test TEST_WORKERS=0` runs them in this one
+# process instead, e.g. beside training runs that hold the other cores.
+TEST_WORKERS ?= auto
+
 .PHONY: demo test test-all bench clean
 
 $(STAMP): pyproject.toml constraints.txt
@@ -33,10 +37,10 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 test-all: $(STAMP)
-	$(BIN)/python -m pytest -q -m ""
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) -m ""
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/snapshot_cost.py

@@ -627,15 +627,19 @@ def test_envs_with_no_teacher_to_normalise_with_are_left_out_and_named(tmp_path,
     config = json.loads((swimmer / "config.json").read_text())
     (swimmer / "config.json").write_text(json.dumps({**config, "env_id": "Swimmer-v4"}))
     refs = tmp_path / "refs.json"
-    refs.write_text(json.dumps({"Hopper-v4": REFERENCES["Hopper-v4"]}))
+    # Swimmer's random return is given (measuring it, 1,000-step episodes, is slow): its
+    # teacher's is what is missing.
+    refs.write_text(
+        json.dumps({"Hopper-v4": REFERENCES["Hopper-v4"], "Swimmer-v4": {"random": 1.0}})
+    )
     out = tmp_path / "report"
     argv = ["report", str(root), "--out", str(out), "--reps", "100", "--references", str(refs)]
     assert main([*argv, "--no-paper"]) == 0
     text = (out / "report.md").read_text()
     assert "**Envs left out (1):** Swimmer-v4 (1 runs): no teacher's return" in text
     assert "from 2 runs" in text and "| Swimmer-v4 |" not in text
-    # Swimmer's random return was measured and stored; its teacher is still unknown.
-    assert "teacher" not in json.loads(refs.read_text())["Swimmer-v4"]
+    # Swimmer's stored entry is kept as it was; its teacher is still unknown.
+    assert json.loads(refs.read_text())["Swimmer-v4"] == {"random": 1.0}
     only = tmp_path / "only"
     shutil.copytree(swimmer, only / swimmer.name)
     argv = ["report", str(only), "--out", str(tmp_path / "r2"), "--references", str(refs)]

@@ -452,6 +452,7 @@ def _teacher_train(args: argparse.Namespace) -> None:
         seed=config.seed,  # PPO: whole rollouts
         trained_from=saved.get("trained_from", ""),
         selected=saved.get("selected", ""),
+        trained_as=RunDir(args.out).trained_as(),
         trained_with=RunDir(args.out).trained_with(),
     )
     print(
@@ -538,6 +539,7 @@ def _teacher_export(args: argparse.Namespace) -> None:
         episodes=args.episodes,
         trained_from=saved.get("trained_from", ""),
         selected=saved.get("selected", ""),
+        trained_as=RunDir(args.run).trained_as(),
         trained_with=RunDir(args.run).trained_with(),
     )
     print(f"{model}: {json.dumps(card)}")

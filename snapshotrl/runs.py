@@ -162,6 +162,19 @@ class RunDir:
             f" at commit {commit[:7]}" if commit else ""
         )
 
+    def trained_as(self) -> str:
+        """How the run learned, for a teacher card: its method, and for a student what it learned
+        from, as its sources.json names it (``srl, a student of builtin:td3``); "" where there is
+        no config.json. A teacher exported from a student's run is then never mistaken for one
+        trained from scratch."""
+        config = self.read_config()
+        if not config:
+            return ""
+        sources = self.read_sources()
+        learned_from = sources.get("teacher") or sources.get("snapshots")
+        method = str(config.get("method", ""))
+        return f"{method}, a student of {learned_from}" if learned_from else method
+
     def read_sources(self) -> dict[str, Any]:
         return _read_json(self.sources) or {}
 

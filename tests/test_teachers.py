@@ -483,6 +483,7 @@ def test_teachers_of_several_levels_from_one_run(tmp_path, capsys):
     assert main([*argv, "--step", "400", "--episodes", "2"]) == 0
     card = json.loads((tmp_path / "t400.json").read_text())
     assert card["trained_with"].startswith("snapshotrl ")  # the code that made it
+    assert card["trained_as"] == "baseline"  # from scratch: no teacher behind it
     assert card["steps"] == 400 and card["selected"] == (
         f"the model at step 400 of the run, which scored {float(at_400):.1f} on its 1 "
         "evaluation episodes there"
@@ -493,3 +494,20 @@ def test_teachers_of_several_levels_from_one_run(tmp_path, capsys):
     assert all(torch.equal(v, saved["actor"][k]) for k, v in exported["actor"].items())
     assert main([*argv, "--step", "300"]) == 2
     assert "kept no model at step 300; it kept: 0, 200, 400, 600" in capsys.readouterr().err
+
+
+def test_a_card_says_when_its_model_was_a_students(tmp_path):
+    """A teacher exported from a student's run says whose snapshots the student learned from."""
+    from snapshotrl.runs import RunDir
+
+    run = RunDir(tmp_path / "run")
+    assert run.trained_as() == ""  # no config.json: nothing to say
+    run.root.mkdir()
+    run.config.write_text(json.dumps({"algorithm": "td3", "method": "srl"}))
+    run.write_sources({"requested_teacher": "builtin", "teacher": "builtin:td3"})
+    assert run.trained_as() == "srl, a student of builtin:td3"
+    run.write_sources({"teacher": None, "snapshots": "teacher.npz"})  # from a dataset file
+    assert run.trained_as() == "srl, a student of teacher.npz"
+    run.sources.unlink()
+    run.config.write_text(json.dumps({"algorithm": "td3", "method": "baseline+stt"}))
+    assert run.trained_as() == "baseline+stt"

@@ -86,7 +86,7 @@ def builtin_source(env_id: str, algorithm: str | None = None, source: str = BUIL
         if asked not in have:
             raise ValueError(
                 f"no built-in {asked} teacher for {env_id}; "
-                + (f"built-in for {env_id}: {', '.join(have)}" if have else _listing())
+                + (f"built-in for {env_id}: {', '.join(have)}" if have else _listing(asked))
             )
         return f"{BUILTIN}:{asked}"
     for algo in ((algorithm,) if algorithm else ()) + PREFERRED:
@@ -95,9 +95,9 @@ def builtin_source(env_id: str, algorithm: str | None = None, source: str = BUIL
     raise ValueError(f"no built-in teacher for {env_id}; {_listing()}")
 
 
-def _listing() -> str:
-    envs = sorted({env for env, _ in shipped()})
-    return f"built-in: {', '.join(envs) or 'none'}"
+def _listing(algorithm: str | None = None) -> str:
+    envs = sorted({env for env, algo in shipped() if algorithm in (None, algo)})
+    return f"built-in{' ' + algorithm if algorithm else ''}: {', '.join(envs) or 'none'}"
 
 
 def resolve(source: str | None, env_id: str, algorithm: str | None) -> str | None:

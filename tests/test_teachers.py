@@ -292,6 +292,8 @@ def test_builtin_means_the_students_algorithm_where_the_env_has_one(shipped_ppo,
         load_teacher("builtin:", env_id="Hopper-v4")
     with pytest.raises(TeacherError, match="no built-in teacher for Ant-v4; built-in: Hopper-v4"):
         load_teacher("builtin", env_id="Ant-v4", algorithm="ppo")
+    with pytest.raises(TeacherError, match="no built-in ppo teacher for Ant-v4; built-in ppo: Hopper"):
+        load_teacher("builtin:ppo", env_id="Ant-v4")  # lists the envs that have one of that kind
     assert builtin_teachers("ppo") == {"Hopper-v4": shipped_ppo / "Hopper-v4-ppo.pt"}
     assert builtin_teachers() == {"Hopper-v4": shipped_ppo / "Hopper-v4-td3.pt"}
     assert builtin_card("Hopper-v4", "ppo")["eval_return_mean"] == 123.0

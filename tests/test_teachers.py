@@ -292,7 +292,9 @@ def test_builtin_means_the_students_algorithm_where_the_env_has_one(shipped_ppo,
         load_teacher("builtin:", env_id="Hopper-v4")
     with pytest.raises(TeacherError, match="no built-in teacher for Ant-v4; built-in: Hopper-v4"):
         load_teacher("builtin", env_id="Ant-v4", algorithm="ppo")
-    with pytest.raises(TeacherError, match="no built-in ppo teacher for Ant-v4; built-in ppo: Hopper"):
+    with pytest.raises(
+        TeacherError, match="no built-in ppo teacher for Ant-v4; built-in ppo: Hopper"
+    ):
         load_teacher("builtin:ppo", env_id="Ant-v4")  # lists the envs that have one of that kind
     assert builtin_teachers("ppo") == {"Hopper-v4": shipped_ppo / "Hopper-v4-ppo.pt"}
     assert builtin_teachers() == {"Hopper-v4": shipped_ppo / "Hopper-v4-td3.pt"}
@@ -496,6 +498,32 @@ def test_teachers_of_several_levels_from_one_run(tmp_path, capsys):
     assert all(torch.equal(v, saved["actor"][k]) for k, v in exported["actor"].items())
     assert main([*argv, "--step", "300"]) == 2
     assert "kept no model at step 300; it kept: 0, 200, 400, 600" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("algo", ["td3", "ppo"])
+def test_keeping_models_leaves_the_learning_curve_alone(tmp_path, algo):
+    """keep_models only writes files: the same run with and without it evaluates the same."""
+    from snapshotrl.algos.ppo import PPOConfig
+    from snapshotrl.algos.ppo import train as train_ppo
+    from snapshotrl.algos.td3 import TD3Config
+    from snapshotrl.algos.td3 import train as train_td3
+
+    def curve(keep: int) -> list[str]:
+        out = tmp_path / f"keep{keep}"
+        common = dict(
+            eval_every=100, eval_episodes=1, keep_models=keep, out=str(out), seed=4, progress=False
+        )
+        if algo == "td3":
+            train_td3(TD3Config(total_timesteps=500, learning_starts=200, batch_size=32, **common))
+        else:
+            config = PPOConfig(total_timesteps=512, num_steps=128, num_minibatches=2, **common)
+            train_ppo(config)
+        rows = (out / "evaluations.csv").read_text().splitlines()
+        return [",".join(row.split(",")[:5]) for row in rows]  # not the wall time
+
+    kept = curve(200)
+    assert len(kept) > 4 and kept == curve(0)
+    assert (tmp_path / "keep200" / "models" / "model_200.pt").exists()
 
 
 def test_a_card_says_when_its_model_was_a_students(tmp_path):

@@ -122,7 +122,7 @@ def snapshots_for(env_id: str):
 @contextlib.contextmanager
 def instrumented(algo: str, clock: Clock, open_at: int):
     """Timers around the training env, the S3RL wrapper, action selection, updates, evaluation."""
-    from snapshotrl.algos import buffer, evaluation, ppo, sac, td3, torch_utils
+    from snapshotrl.algos import buffer, evaluation, ppo, ppo_numpy, sac, td3, torch_utils
     from snapshotrl.algos import envs as env_module
     from snapshotrl.wrappers import SnapshotReset
 
@@ -157,14 +157,13 @@ def instrumented(algo: str, clock: Clock, open_at: int):
         mock.patch.object(evaluation, "evaluate", timed_evaluate),
     ]
     updates = {
-        "td3": (td3, ["update_critics", "update_actor"]),
-        "sac": (sac, ["update_critics", "update_actor", "update_alpha"]),
-        "ppo": (ppo, ["update"]),
+        "td3": [(td3, "update_critics"), (td3, "update_actor")],
+        "sac": [(sac, "update_critics"), (sac, "update_actor"), (sac, "update_alpha")],
+        "ppo": [(ppo, "update"), (ppo_numpy, "numpy_update")],  # GPU / CPU
     }[algo]
-    module, names = updates
     patches += [
         mock.patch.object(module, name, clock.timed("updates", getattr(module, name)))
-        for name in names
+        for module, name in updates
     ]
     if algo in ("td3", "sac"):
         patches.append(

@@ -368,3 +368,56 @@ def test_ppo_update_matches_cleanrl():
             optimizer.step()
     assert_close(reference.state_dict(), agent.state_dict())
     torch.testing.assert_close(stats["value_loss"], v_loss.detach(), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        {},  # the paper's PPO table
+        {"ent_coef": 0.01, "clip_vloss": False, "norm_adv": False, "max_grad_norm": 100.0},
+        {"target_kl": 0.02, "update_epochs": 4},  # stops early: the same epoch on both
+    ],
+)
+def test_ppo_numpy_update_is_the_torch_update(settings):
+    """The CPU's numpy update and the torch one: same weights, same rollouts, same minibatch
+    draws; after three rollouts every parameter, Adam moment and statistic agrees."""
+    from snapshotrl.algos import ppo
+    from snapshotrl.algos.ppo_numpy import numpy_update
+
+    n = 256
+    config = ppo.PPOConfig(**{"num_steps": n, "num_minibatches": 4, "update_epochs": 3, **settings})
+    torch.manual_seed(6)
+    reference = ppo.Agent(OBS, ACT)
+    fast = copy.deepcopy(reference)
+    optimizers = [adam(net.parameters(), 3e-4, eps=1e-5) for net in (reference, fast)]
+    g = torch.Generator().manual_seed(0)
+    for rollout_index in range(3):
+        rollout = {
+            "obs": torch.randn(n, OBS, generator=g),
+            "actions": torch.randn(n, ACT, generator=g),
+            "logprobs": torch.randn(n, generator=g) - 3,
+            "values": torch.randn(n, generator=g),
+            "advantages": torch.randn(n, generator=g),
+            "returns": torch.randn(n, generator=g),
+        }
+        torch_generator, numpy_generator = (
+            torch.Generator().manual_seed(rollout_index) for _ in range(2)
+        )
+        expected = ppo.update(reference, optimizers[0], rollout, config, torch_generator)
+        got = numpy_update(
+            fast, optimizers[1], {k: v.numpy() for k, v in rollout.items()}, config, numpy_generator
+        )
+        assert got.keys() == expected.keys()
+        for name, value in expected.items():
+            assert got[name] == pytest.approx(float(value), rel=1e-4, abs=1e-5), name
+        # both drew the same minibatches: their generators are in the same state
+        assert torch.equal(torch_generator.get_state(), numpy_generator.get_state())
+    assert_close(reference.state_dict(), fast.state_dict())
+    states = [opt.state_dict()["state"] for opt in optimizers]
+    assert states[0].keys() == states[1].keys()
+    for key in states[0]:
+        assert float(states[1][key]["step"]) == float(states[0][key]["step"])
+        for moment in ("exp_avg", "exp_avg_sq"):
+            torch.testing.assert_close(
+                states[1][key][moment], states[0][key][moment], rtol=1e-4, atol=1e-7
+            )

@@ -11,6 +11,10 @@ time limit (or by STT) rather than ended, ``gamma * V(final observation)`` is ad
 last reward, since the return would have gone on. One env is stepped directly, so the final
 observation is at hand (no vector-env autoreset to get wrong).
 
+On the CPU, the update below runs as its numpy transcription (``ppo_numpy.numpy_update``: the
+same losses, gradients and optimizer steps to float rounding, about three times as fast at
+PPO's minibatch of 64); ``update`` is the reference it is tested against, and runs on GPUs.
+
     python -m snapshotrl.algos.ppo --env-id Hopper-v4 --total-timesteps 1000000 --out runs/ppo
 """
 
@@ -25,7 +29,7 @@ import torch
 import torch.nn as nn
 from torch.distributions.normal import Normal
 
-from snapshotrl.algos import checkpoint, envs, evaluation, run_files, torch_utils
+from snapshotrl.algos import checkpoint, envs, evaluation, ppo_numpy, run_files, torch_utils
 from snapshotrl.algos.config import PPOConfig
 from snapshotrl.dataset import SnapshotDataset
 
@@ -401,15 +405,13 @@ def train(
             config.gamma,
             config.gae_lambda,
         )
-        batch = {
-            name: torch.from_numpy(rollout[name]).to(device)
-            for name in ("obs", "actions", "logprobs", "values")
-        }
-        batch["advantages"], batch["returns"] = (
-            torch.from_numpy(advantages).to(device),
-            torch.from_numpy(returns).to(device),
-        )
-        stats = update(agent, optimizer, batch, config, minibatch_generator)
+        batch = {name: rollout[name] for name in ("obs", "actions", "logprobs", "values")}
+        batch["advantages"], batch["returns"] = advantages, returns
+        if device.type == "cpu":  # the same update, without torch's per-call overhead
+            stats = ppo_numpy.numpy_update(agent, optimizer, batch, config, minibatch_generator)
+        else:
+            batch = {name: torch.from_numpy(array).to(device) for name, array in batch.items()}
+            stats = update(agent, optimizer, batch, config, minibatch_generator)
         # CleanRL's tags, once per rollout as CleanRL logs them
         files.scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)
         files.scalars("losses", stats, global_step)

@@ -731,3 +731,30 @@ def test_track_without_wandb_is_one_line_before_anything_is_written(tmp_path, ca
     ]
     assert main(argv) == 2
     assert "pip install wandb" in capsys.readouterr().err and not (tmp_path / "runs").exists()
+
+
+def test_threads_limit_numpy_blas_as_well_as_torch():
+    """--threads N: N torch threads and N BLAS threads for numpy (whose products the CPU's PPO
+    update uses); 0 leaves both as they were."""
+    import threadpoolctl
+
+    from snapshotrl.algos.torch_utils import set_up_torch
+
+    def blas_threads() -> set[int]:
+        return {
+            pool["num_threads"]
+            for pool in threadpoolctl.threadpool_info()
+            if pool["user_api"] == "blas"
+        }
+
+    before_torch, before_blas = torch.get_num_threads(), blas_threads()
+    try:
+        set_up_torch(ppo.PPOConfig(threads=0))
+        assert (torch.get_num_threads(), blas_threads()) == (before_torch, before_blas)
+        set_up_torch(ppo.PPOConfig(threads=2))
+        assert torch.get_num_threads() == 2 and blas_threads() == {2}
+        set_up_torch(ppo.PPOConfig(threads=1))
+        assert torch.get_num_threads() == 1 and blas_threads() == {1}
+    finally:
+        torch.set_num_threads(before_torch)
+        threadpoolctl.threadpool_limits(min(before_blas), user_api="blas")

@@ -142,7 +142,7 @@ class RunConfig:
     device: str = setting("cpu", kind=EXECUTION)
     """torch device: cpu or cuda"""
     threads: int = setting(0, kind=EXECUTION, minimum=0)
-    """torch threads (0: torch's default)"""
+    """threads of torch and of numpy's BLAS (0: their defaults)"""
     matmul_precision: str = setting("highest", choices=("highest", "high", "medium"))
     """float32 matrix products: highest (exact float32), or high/medium to let torch use TF32 or
     bfloat16 products (GPUs; CPUs with AMX): faster, and no longer the same numbers"""

@@ -6,13 +6,18 @@ import dataclasses
 from typing import Any
 
 import numpy as np
+import threadpoolctl
 import torch
 
 from .config import RunConfig
 
 
 def set_up_torch(config: Any) -> None:
-    """Threads and matrix-product precision for this run (both are process-wide in torch)."""
+    """Threads and matrix-product precision for this run (both are process-wide in torch).
+
+    ``threads`` also limits numpy's BLAS: the CPU's PPO update (``ppo_numpy``) multiplies
+    matrices in numpy, and a BLAS that starts a thread per core would compete with the other
+    runs of a sweep, and give other numbers on a machine with another number of cores."""
     choices = {f.name: f for f in dataclasses.fields(RunConfig)}["matmul_precision"].metadata[
         "choices"
     ]
@@ -22,6 +27,7 @@ def set_up_torch(config: Any) -> None:
         )
     if config.threads:
         torch.set_num_threads(config.threads)
+        threadpoolctl.threadpool_limits(config.threads, user_api="blas")  # until the process ends
     torch.set_float32_matmul_precision(config.matmul_precision)
 
 

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from snapshotrl.algos import ppo, ppo_numpy
-from snapshotrl.algos.torch_utils import adam
+from snapshotrl.algos.torch_utils import adam, set_up_torch
 
 
 def main() -> None:
@@ -26,8 +26,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    config = ppo.PPOConfig()
+    config = ppo.PPOConfig(threads=args.threads)
+    set_up_torch(config)  # torch's threads and numpy's BLAS threads
     n = config.num_steps
     print(f"torch {torch.__version__}, numpy {np.__version__}, {args.threads} thread(s)")
     print("shapes (obs, act) | torch update, s | numpy update, s | speed-up")

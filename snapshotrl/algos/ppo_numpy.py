@@ -85,8 +85,9 @@ def numpy_update(
             std = np.exp(log_std)
             var = std * std
             diff = actions - mean
-            newlogprob = (-(diff * diff) / (2 * var) - np.log(std) - HALF_LOG_2PI).sum(1)
-            entropy_loss = float((f32(0.5) + HALF_LOG_2PI + np.log(std)).sum())  # every row's
+            log_scale = np.log(std)  # torch's Normal takes log(exp(log_std)) too
+            newlogprob = (-(diff * diff) / (2 * var) - log_scale - HALF_LOG_2PI).sum(1)
+            entropy_loss = float((f32(0.5) + HALF_LOG_2PI + log_scale).sum())  # every row's
             logratio = newlogprob - rollout["logprobs"][mb]
             ratio = np.exp(logratio)
             old_approx_kl = float(-logratio.sum() / n)
@@ -139,7 +140,8 @@ def numpy_update(
             total_norm = float(np.sqrt(sum(float(np.vdot(g, g)) for g in grads.values())))
             scale = f32(min(config.max_grad_norm / (total_norm + 1e-6), 1.0))
             for param in params:
-                param.grad = torch.from_numpy(grads[id(param)] * scale)
+                grad = grads[id(param)]
+                param.grad = torch.from_numpy(grad if scale == 1 else grad * scale)
             optimizer.step()
         if config.target_kl and approx_kl > config.target_kl:  # once per epoch, as CleanRL
             break

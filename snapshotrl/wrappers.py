@@ -373,6 +373,12 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Whether the snapshot phase is still on (``total_steps < phase_steps``)."""
         return self.total_steps < self.phase_steps
 
+    @property
+    def in_phase_episode(self) -> bool:
+        """Whether the running episode is a phase episode (from a snapshot, or cut by STT): one
+        reported in ``info["phase_episode"]`` when it ends, not as a real episode."""
+        return self._phase_episode
+
     def _make_sampler(self, seed: Any) -> UniformSampler | ClusterSampler | None:
         if self.dataset is None:
             return None
@@ -579,6 +585,12 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
     @property
     def in_phase(self) -> bool:
         return self.total_steps < self.phase_steps
+
+    @property
+    def in_phase_episode(self) -> bool:
+        """Whether the running episode began with the teacher's roll-in: one reported in
+        ``info["phase_episode"]`` when it ends, not as a real episode."""
+        return self._rollin > 0
 
     def rollin_steps(self, total_steps: int | None = None) -> int:
         """How many steps the teacher plays in an episode that starts after ``total_steps``

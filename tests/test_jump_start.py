@@ -96,6 +96,23 @@ def test_phase_episodes_are_kept_apart_from_real_ones():
     )  # after the phase: plain
 
 
+def test_in_phase_episode_says_which_episodes_are_reported_apart():
+    wrapped = JumpStart(
+        gym.make("Pendulum-v1"), lambda obs: np.zeros(1), horizon=50, phase_steps=460
+    )
+    wrapped.reset(seed=0)
+    flags, reported = [], []
+    for _ in range(460 + 400):
+        flag = wrapped.in_phase_episode
+        _, _, terminated, truncated, info = wrapped.step(np.zeros(1))
+        assert wrapped.in_phase_episode == flag  # it changes at resets only
+        if terminated or truncated:
+            flags.append(flag)
+            reported.append("phase_episode" in info)
+            wrapped.reset()
+    assert flags == reported == [True, True, True, False, False]
+
+
 def test_a_teacher_that_falls_during_the_roll_in_leaves_a_plain_start():
     falling = JumpStart(
         gym.make("Hopper-v4"), lambda obs: np.ones(3), horizon=400, phase_steps=1000

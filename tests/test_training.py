@@ -590,6 +590,41 @@ def test_ppo_bootstraps_truncated_episodes(tmp_path, monkeypatch):
     assert np.all(np.abs(rewards[~cut]) <= 10.0)
 
 
+@pytest.mark.parametrize("mode, obs_count", [("update", 632), ("frozen", 302)])
+def test_ppo_phase_normalisation_frozen_counts_real_episodes_only(tmp_path, mode, obs_count):
+    """Pendulum (never terminates, 200-step limit), STT every 10 steps for 300 steps, 600 in
+    all. Every step and reset observes: 600 steps + 32 resets (the first, 30 after phase
+    episodes, one at step 500). Frozen leaves out the 30 phase episodes, so only the real
+    episodes after weaning count: their 2 resets and 300 steps (and 300 returns)."""
+    config = tiny(
+        ppo,
+        env_id="Pendulum-v1",
+        total_timesteps=600,
+        method="baseline+stt",
+        truncate=10,
+        phase_steps=300,
+        phase_normalisation=mode,
+        out=str(tmp_path / mode),
+    )
+    saved = torch.load(ppo.train(config), weights_only=True)
+    assert saved["obs_rms"]["count"] == pytest.approx(1e-4 + obs_count, abs=1e-9)
+    assert saved["return_rms"]["count"] == pytest.approx(1e-4 + (600 if mode == "update" else 300))
+    if mode == "frozen":  # the option names the run's variant, and changes nothing without a phase
+        from snapshotrl.sweep import variant_tag
+
+        assert variant_tag("ppo", {"method": "s3rl", "phase_normalisation": mode}) == "norm-frozen"
+        runs = {
+            m: ppo.train(
+                tiny(ppo, env_id="Pendulum-v1", phase_normalisation=m, out=str(tmp_path / m / "b"))
+            )
+            for m in ("update", "frozen")
+        }
+        a, b = (torch.load(path, weights_only=True) for path in runs.values())
+        for name in ("agent", "obs_rms", "return_rms"):
+            for key, value in a[name].items():
+                assert torch.equal(torch.as_tensor(value), torch.as_tensor(b[name][key])), key
+
+
 def test_a_run_being_trained_cannot_be_trained_by_a_second_process(tmp_path):
     import subprocess
     import sys

@@ -265,6 +265,30 @@ def test_mixed_plain_episodes_are_real_episodes(hopper_ds):
     assert any(s.snapshot == -1 and s.step < 700 for s in starts.values())  # some in the phase
 
 
+@pytest.mark.parametrize("method", ["s3rl+mix", "baseline+stt"])
+def test_in_phase_episode_says_which_episodes_are_reported_apart(hopper_ds, method):
+    """What PPO's phase_normalisation="frozen" reads: true for the episodes that end in
+    info["phase_episode"], false for real ones (plain starts in the phase, or after it)."""
+    dataset, prob = (hopper_ds, 0.5) if method == "s3rl+mix" else (None, 0.0)
+    env = SnapshotReset(
+        gym.make("Hopper-v4"), dataset, truncate=20, phase_steps=300, plain_reset_prob=prob, seed=1
+    )
+    env.reset(seed=0)
+    flags, reported = [], []
+    for action in random_actions(env, 700, seed=0):
+        flag = env.in_phase_episode
+        _, _, terminated, truncated, info = env.step(action)
+        assert env.in_phase_episode == flag  # it changes at resets only
+        if terminated or truncated:
+            flags.append(flag)
+            reported.append("phase_episode" in info)
+            env.reset()
+    assert flags == reported
+    assert True in flags and flags[-1] is False  # phase episodes, then real ones after weaning
+    if method == "s3rl+mix":  # plain starts in the phase were among the real ones
+        assert any(s.step < 300 and s.snapshot == -1 for s in env.starts)
+
+
 def test_mixing_resumes_and_reseeds_like_the_sampler(hopper_ds):
     make = lambda seed=5: SnapshotReset(  # noqa: E731
         gym.make("Hopper-v4"), hopper_ds, plain_reset_prob=(0.2, 0.8), phase_steps=100, seed=seed

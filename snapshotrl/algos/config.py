@@ -253,6 +253,11 @@ class PPOConfig(RunConfig):
     """the maximum norm for the gradient clipping"""
     target_kl: float = 0.0
     """the target KL divergence threshold (0: none)"""
+    phase_normalisation: str = setting("update", choices=("update", "frozen"), tag="norm-")
+    """what the phase's episodes (from snapshots, cut by STT, or jsrl's roll-ins: those not
+    counted as real episodes) do to the running observation and reward statistics: update them
+    as every step does (update, CleanRL's wrappers), or leave them as they are (frozen: only
+    real episodes move them, so an s3rl student's statistics start at weaning)"""
     checkpoint_every: int = setting(25_000, kind=PROTOCOL)
     """save a checkpoint at the first rollout boundary after every this many steps"""
 

@@ -6,6 +6,10 @@ annealed learning rate, and the observation and reward normalisation CleanRL get
 gymnasium wrappers, done here in the loop with the same formulas (running mean/variance, clip
 at 10), so that their statistics are saved with the model and evaluation uses them frozen.
 
+``phase_normalisation="frozen"`` (beyond CleanRL and the paper; the default ``"update"`` is
+theirs): the phase's episodes, which the wrapper reports apart from real ones, leave the running
+observation and reward statistics as they are, so only the student's real episodes move them.
+
 Truncation bootstraps, as Stable-Baselines3 does since its PR 658: when an episode is cut by a
 time limit (or by STT) rather than ended, ``gamma * V(final observation)`` is added to the
 last reward, since the return would have gone on. One env is stepped directly, so the final
@@ -303,8 +307,17 @@ def train(
     def act(raw_obs: np.ndarray) -> np.ndarray:  # deterministic, with frozen normalisation
         return np.clip(mean_action(normalize_obs(raw_obs, obs_rms)), low, high)
 
+    # phase_normalisation="frozen": the phase's episodes leave the statistics as they are
+    # (the wrapper says which episode is one; it changes at resets only, so a final observation
+    # counts with the episode it ends).
+    frozen = config.phase_normalisation == "frozen" and hasattr(env, "in_phase_episode")
+
+    def counted() -> bool:  # whether this step moves the running statistics
+        return not (frozen and env.in_phase_episode)
+
     def observe(raw_obs: np.ndarray) -> np.ndarray:
-        obs_rms.update(raw_obs)
+        if counted():
+            obs_rms.update(raw_obs)
         return normalize_obs(raw_obs, obs_rms)
 
     def model(step: int) -> dict:  # the model file's contents: the normalisation goes with it
@@ -383,8 +396,10 @@ def train(
 
             raw_obs, reward, terminated, truncated, info = env.step(np.clip(action, low, high))
             files.log_episode(info, global_step)
-            discounted_return = discounted_return * config.gamma * (1 - terminated) + float(reward)
-            return_rms.update(discounted_return)
+            if counted():
+                discounted_return = discounted_return * config.gamma * (1 - terminated)
+                discounted_return += float(reward)
+                return_rms.update(discounted_return)
             reward = float(np.clip(reward / np.sqrt(return_rms.var + 1e-8), -10, 10))
             final_obs = observe(raw_obs)
             if truncated and not terminated:  # the return goes on: bootstrap from V(final obs)

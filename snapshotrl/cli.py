@@ -98,7 +98,9 @@ def _parser() -> argparse.ArgumentParser:
         "--snapshots", help="use this dataset instead of collecting one from --teacher"
     )
     train.add_argument(
-        "--out", default="runs", help="runs go to OUT/<env>__<algo>__<method>__seed<seed>"
+        "--out",
+        default="runs",
+        help="runs go to OUT/<env>__<algo>__<method>__seed<seed>[__<tag>], as a sweep names them",
     )
 
     sweep = commands.add_parser(
@@ -336,13 +338,19 @@ def _train(args: argparse.Namespace) -> None:
                         f"snapshotrl teacher list)",
                         file=sys.stderr,
                     )
+    from .sweep import variant_tag
+
+    settings = _run_settings(args)
     run_dir = run(
         args.algo,
-        _run_settings(args),
+        settings,
         teacher=args.teacher,
         snapshots=args.snapshots,
         out=args.out,
         resume=args.resume,
+        # the sweep's name for the same run: a variant never lands in the default run's
+        # directory, and a sweep finds what train ran
+        tag=variant_tag(args.algo, settings, args.teacher, args.snapshots),
     )
     print(f"{run_dir}: done; evaluations in {run_dir / 'evaluations.csv'}")
 

@@ -60,7 +60,10 @@ def test_demo_collects_verifies_and_inspects(tmp_path, capsys):
             ["demo", "--snapshots-only", "--env", "FrozenLake-v1", "--out", "{tmp}/x"],
             "cannot snapshot FrozenLake",
         ),
-        (["demo", "--env", "Ant-v4", "--out", "{tmp}/x"], "no built-in teacher for Ant-v4"),
+        (
+            ["demo", "--env", "InvertedDoublePendulum-v4", "--out", "{tmp}/x"],
+            "no built-in teacher for InvertedDoublePendulum-v4",  # an env no teacher ships for
+        ),
         (["inspect", "{tmp}/missing.npz"], "no snapshot dataset"),
         (["inspect", "{tmp}/garbage.npz"], "not a readable snapshot dataset"),
     ],

@@ -288,14 +288,14 @@ def test_a_refused_start_leaves_nothing_and_the_right_command_then_works(
         str(out),
     ]
     assert main(wrong) == 2
-    assert not (out / "Walker2d-v4__td3__srl__seed1").exists()
+    assert not out.exists() or not any(out.iterdir())
     capsys.readouterr()
     walker = gym.make("Walker2d-v4")
     ds = snapshotrl.collect(walker, LinearPolicy(walker, seed=0), episodes=1, every=20)
     ds.save(tmp_path / "walker.npz")
     right = [a if a != str(hopper_dataset) else str(tmp_path / "walker.npz") for a in wrong]
     assert main(right) == 0, capsys.readouterr().err
-    assert RunDir(out / "Walker2d-v4__td3__srl__seed1").finished()
+    assert RunDir(out / "Walker2d-v4__td3__srl__seed1__snapshots-walker").finished()
 
 
 @pytest.mark.parametrize(

@@ -616,35 +616,39 @@ def test_all_steps_counts_the_teachers_steps_too(tmp_path):
 
 
 def test_envs_with_no_teacher_to_normalise_with_are_left_out_and_named(tmp_path, capsys):
-    """A report of runs on an env without a built-in teacher (Swimmer-v4) reports the others, and
-    says which env it left out, and why; with only such runs, it is a one-line error."""
+    """A report of runs on an env without a built-in teacher (InvertedDoublePendulum-v4: none
+    ships for it) reports the others, and says which env it left out, and why; with only such
+    runs, it is a one-line error."""
     root = tmp_path / "runs"
     curve = np.minimum(STEPS / 50_000, 1.0)
     for method in ("baseline", "s3rl"):
         write_run(root, "Hopper-v4", method, 1, 0.5 * curve)
-    swimmer = root / "Swimmer-v4__td3__baseline__seed1"
-    shutil.copytree(root / "Hopper-v4__td3__baseline__seed1", swimmer)
-    config = json.loads((swimmer / "config.json").read_text())
-    (swimmer / "config.json").write_text(json.dumps({**config, "env_id": "Swimmer-v4"}))
+    other = root / "InvertedDoublePendulum-v4__td3__baseline__seed1"
+    shutil.copytree(root / "Hopper-v4__td3__baseline__seed1", other)
+    config = json.loads((other / "config.json").read_text())
+    (other / "config.json").write_text(
+        json.dumps({**config, "env_id": "InvertedDoublePendulum-v4"})
+    )
     refs = tmp_path / "refs.json"
-    # Swimmer's random return is given (measuring it, 1,000-step episodes, is slow): its
-    # teacher's is what is missing.
+    # Its random return is given (measuring it is slow): its teacher's is what is missing.
     refs.write_text(
-        json.dumps({"Hopper-v4": REFERENCES["Hopper-v4"], "Swimmer-v4": {"random": 1.0}})
+        json.dumps(
+            {"Hopper-v4": REFERENCES["Hopper-v4"], "InvertedDoublePendulum-v4": {"random": 1.0}}
+        )
     )
     out = tmp_path / "report"
     argv = ["report", str(root), "--out", str(out), "--reps", "100", "--references", str(refs)]
     assert main([*argv, "--no-paper"]) == 0
     text = (out / "report.md").read_text()
-    assert "**Envs left out (1):** Swimmer-v4 (1 runs): no teacher's return" in text
-    assert "from 2 runs" in text and "| Swimmer-v4 |" not in text
-    # Swimmer's stored entry is kept as it was; its teacher is still unknown.
-    assert json.loads(refs.read_text())["Swimmer-v4"] == {"random": 1.0}
+    assert "**Envs left out (1):** InvertedDoublePendulum-v4 (1 runs): no teacher's return" in text
+    assert "from 2 runs" in text and "| InvertedDoublePendulum-v4 |" not in text
+    # Its stored entry is kept as it was; its teacher is still unknown.
+    assert json.loads(refs.read_text())["InvertedDoublePendulum-v4"] == {"random": 1.0}
     only = tmp_path / "only"
-    shutil.copytree(swimmer, only / swimmer.name)
+    shutil.copytree(other, only / other.name)
     argv = ["report", str(only), "--out", str(tmp_path / "r2"), "--references", str(refs)]
     assert main(argv) == 2
     assert (
-        'no teacher\'s return to normalise Swimmer-v4 with: give it in a --references file ({"Swimmer-v4"'
+        'no teacher\'s return to normalise InvertedDoublePendulum-v4 with: give it in a --references file ({"InvertedDoublePendulum-v4"'
         in (capsys.readouterr().err)
     )

@@ -127,7 +127,8 @@ def test_train_takes_every_hyper_parameter_with_set(tmp_path, capsys):
         str(tmp_path),
     ]
     assert main(argv) == 0
-    run = RunDir(next(tmp_path.glob("Pendulum-v1__td3__baseline__seed1")))
+    # named as the sweep names the same run: the settings off their defaults make its tag
+    run = RunDir(tmp_path / "Pendulum-v1__td3__baseline__seed1__batch_size16__learning_starts100")
     config = run.read_config()
     assert (
         config["learning_starts"] == 100 and config["batch_size"] == 16 and config["threads"] == 1

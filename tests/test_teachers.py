@@ -132,8 +132,8 @@ def test_wrong_cleanrl_contents(tmp_path):
 def test_unknown_sources():
     with pytest.raises(TeacherError, match="no teacher file"):
         load_teacher("/nonexistent/model.pt")
-    with pytest.raises(TeacherError, match="no built-in teacher for Ant-v4"):
-        load_teacher("builtin", env_id="Ant-v4")
+    with pytest.raises(TeacherError, match="no built-in teacher for InvertedDoublePendulum-v4"):
+        load_teacher("builtin", env_id="InvertedDoublePendulum-v4")  # none ships for it
     with pytest.raises(TeacherError, match="hf://<org>/<repo>"):
         load_teacher("hf://just-a-name")
 

@@ -208,7 +208,8 @@ def test_train_cli_jsrl_records_the_teachers_steps(tmp_path):
     argv += ["--total-timesteps", "400", "--learning-starts", "200", "--eval-every", "200"]
     argv += ["--phase-steps", "300", "--jsrl-horizon", "50", "--no-progress", "--out", str(out)]
     assert main(argv) == 0
-    run_dir = out / "Hopper-v4__td3__jsrl__seed1"
+    (run_dir,) = out.iterdir()  # named as the sweep would name it
+    assert run_dir.name == "Hopper-v4__td3__jsrl__seed1__h50__learning_starts200__phase300"
     table = rows(run_dir / "evaluations.csv")
     assert [r["step"] for r in table] == ["0", "200", "400"]
     assert all(int(r["teacher_steps"]) > 0 for r in table)

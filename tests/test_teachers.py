@@ -448,8 +448,16 @@ def test_every_shipped_card_says_what_its_values_are():
         assert card["values"] == VALUES[algorithm], model.name
 
 
-def test_train_says_when_builtin_falls_back_to_another_algorithms_teacher(tmp_path, capsys):
+def test_train_says_when_builtin_falls_back_to_another_algorithms_teacher(
+    tmp_path, capsys, monkeypatch
+):
+    from snapshotrl import experiment
     from snapshotrl.cli import main
+
+    real_collect = experiment.collect  # one teacher episode is enough to see which teacher
+    monkeypatch.setattr(
+        experiment, "collect", lambda *a, **kw: real_collect(*a, **{**kw, "episodes": 1})
+    )
 
     argv = ["train", "--env", "Hopper-v4", "--method", "s3rl", "--total-timesteps", "200"]
     argv += ["--set", "learning_starts=200", "--eval-every", "200", "--eval-episodes", "1"]

@@ -197,6 +197,16 @@ def fixture_runs(tmp_path_factory):
             tag=f"teacher-{teacher}",
             sources={"teacher": f"{teacher}.pt", "teacher_episode_return": level},
         )
+    for seed in (1, 2):  # a variant no sweep figure draws: its own figure, on its env only
+        write_run(
+            root,
+            "Walker2d-v4",
+            "s3rl",
+            seed,
+            0.7 * np.minimum(STEPS / 100_000, 1.0),
+            tag="learning_rate0.001",
+            config={"learning_rate": 0.001},
+        )
     (root / "Hopper-v4__td3__s3rl__seed1").joinpath("sources.json").write_text(
         json.dumps({"teacher": "builtin", "teacher_episode_return": 3500.0})
     )
@@ -260,9 +270,11 @@ def test_a_report_from_fixture_runs_has_every_table_and_figure(fixture_runs, tmp
         "td3_sweep_K.png",
         "td3_sweep_T.png",
         "td3_sweep_teacher.png",
+        "td3_variants.png",
     ):
         assert (out / figure).stat().st_size > 10_000, figure
         assert f"]({figure})" in text, figure
+    assert "Variants: s3rl [learning_rate0.001], next to baseline, s3rl" in text
 
     headline = json.loads((out / "headline.json").read_text())
     s3rl = headline["td3/s3rl"]

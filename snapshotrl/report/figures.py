@@ -81,11 +81,18 @@ def legend_panels(labels: Sequence[Sequence[str]]) -> list[int]:
 
 
 def plot_env_curves(
-    scores: Scores, variants: Sequence[str], references: dict[str, Any], out: Path
+    scores: Scores,
+    variants: Sequence[str],
+    references: dict[str, Any],
+    out: Path,
+    *,
+    envs: Sequence[str] = (),
+    title: str = "learning curves",
 ) -> Path:
-    """One panel per env: returns (mean over seeds, 95% bootstrap band), the phase shaded."""
+    """One panel per env (``envs``, or every env of ``variants``): returns (mean over seeds, 95%
+    bootstrap band), the phase shaded."""
     plt = _pyplot()
-    envs = sorted({e for v in variants for e in scores.raw.get(v, {})})
+    envs = sorted(envs or {e for v in variants for e in scores.raw.get(v, {})})
     fig, axes = plt.subplots(
         1, len(envs), figsize=(max(4.6 * len(envs), 6.4), 3.9), dpi=120, squeeze=False
     )
@@ -111,7 +118,7 @@ def plot_env_curves(
     for index in legend_panels(labels):
         axes[0][index].legend(loc="upper left", fontsize=7)
     fig.suptitle(
-        f"{scores.algo.upper()}: learning curves\nmean over seeds, 95% bootstrap CI; running mean "
+        f"{scores.algo.upper()}: {title}\nmean over seeds, 95% bootstrap CI; running mean "
         f"over {SMOOTH} evaluations",
         fontsize=9,
     )
@@ -271,7 +278,44 @@ def draw_figures(
     if len(ablation) >= 3 and scores.envs(*ablation):
         path = plot_ablation(scores, ablation, out / f"{algo}_ablation.png", reps=reps)
         figures.append((path.name, f"Ablation on {', '.join(scores.envs(*ablation))}"))
-    return figures + _parameter_figures(scores, references, out)
+    return (
+        figures
+        + _parameter_figures(scores, references, out)
+        + _variant_figures(scores, references, out, baseline)
+    )
+
+
+SWEPT = ("clusters", "truncate", "teacher")  # the settings the parameter figures draw
+
+
+def other_variants(scores: Scores) -> list[str]:
+    """The variants made by settings no other figure draws (``s3rl [norm-frozen]``, jsrl's fixed
+    schedule): all but the untagged methods and the K, T and teacher sweeps."""
+    return [
+        name
+        for name, variant in scores.variants.items()
+        if variant.parts and name in scores.raw and not variant.varies_only(*SWEPT)
+    ]
+
+
+def _variant_figures(
+    scores: Scores, references: dict[str, Any], out: Path, baseline: str
+) -> list[tuple[str, str]]:
+    """Learning curves of the other variants next to their method and the baseline, on the envs
+    they were run on."""
+    others = other_variants(scores)
+    if not others:
+        return []
+    methods = [scores.variants[v].method for v in others]
+    context = [
+        v for v in (baseline, *dict.fromkeys(methods)) if v in scores.raw and v not in others
+    ]
+    envs = sorted({e for v in others for e in scores.raw[v]})
+    name = f"{scores.algo}_variants.png"
+    plot_env_curves(
+        scores, [*context, *others], references, out / name, envs=envs, title="variants"
+    )
+    return [(name, f"Variants: {', '.join(others)}, next to {', '.join(context)}")]
 
 
 def _varied(points: list[Point]) -> list[Point]:

@@ -675,7 +675,7 @@ class JumpStart(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.total_steps += 1
         self._episode.step(reward)
-        jumped = self._rollin > 0
+        jumped = self.in_phase_episode
         if jumped and not terminated and self.total_steps == self.phase_steps:
             truncated = True  # no episode with a roll-in runs past the phase
         if (terminated or truncated) and jumped:

@@ -253,6 +253,7 @@ def test_a_report_from_fixture_runs_has_every_table_and_figure(fixture_runs, tmp
         "### Final scores per env",
         "### Against the baseline",
         "### What the numbers show, env by env",
+        "### At the end of the snapshot phase",
         "### Next to the paper",
         "### Figures",
     ):
@@ -667,3 +668,27 @@ def test_envs_with_no_teacher_to_normalise_with_are_left_out_and_named(tmp_path,
         'no teacher\'s return to normalise InvertedDoublePendulum-v4 with: give it in a --references file ({"InvertedDoublePendulum-v4"'
         in (capsys.readouterr().err)
     )
+
+
+def test_the_dip_at_the_end_of_the_phase_is_measured_where_the_phase_ends(tmp_path):
+    """s3rl learns nothing the plain starts would show until its phase ends at 50k, then
+    catches up: lower than the baseline by then, whatever the final scores say."""
+    root = tmp_path / "runs"
+    for seed, noise in enumerate((0.0, 0.01, -0.01), 1):
+        write_run(root, "Hopper-v4", "baseline", seed, 0.8 * np.minimum(STEPS / 150_000, 1) + noise)
+        dip = np.where(STEPS <= 50_000, 0.0, 0.8 * np.minimum((STEPS - 50_000) / 50_000, 1))
+        write_run(root, "Hopper-v4", "s3rl", seed, dip + noise)
+    refs = tmp_path / "refs.json"
+    refs.write_text(json.dumps(REFERENCES))
+    out = tmp_path / "report"
+    argv = ["report", str(root), "--out", str(out), "--reps", "200", "--references", str(refs)]
+    assert main([*argv, "--no-paper"]) == 0
+    text = (out / "report.md").read_text()
+    table = text[text.index("### At the end of the snapshot phase") :].splitlines()
+    row = next(x for x in table if x.startswith("| s3rl | Hopper-v4 |"))
+    # by 50k: the mean of the evaluations at 30k-50k, 0.8 * 40k / 150k for the baseline
+    baseline = report.score_at(STEPS, 0.8 * np.minimum(STEPS / 150_000, 1), 50_000)
+    assert baseline == pytest.approx(0.8 * 40 / 150)
+    assert f"| 50,000 | 0.00 | {baseline:.2f} | {-baseline:+.2f} [" in row
+    assert "**lower** | 3 vs 3 |" in row
+    assert not any(x.startswith("| baseline |") for x in table[:8])

@@ -59,15 +59,10 @@ def _smoothed(matrix: np.ndarray) -> np.ndarray:
 
 
 def _phase(scores: Scores, variants: Sequence[str]) -> int:
-    """The snapshot phase of the first of ``variants`` that is not the baseline (0: none; and
-    none to shade on a count of all steps, where each run's phase ends elsewhere)."""
-    if scores.x == "all-steps":
-        return 0
-    for variant in variants:
-        if scores.variants[variant].method != "baseline":
-            for runs in scores.runs.get(variant, {}).values():
-                return int(runs[0].config.get("phase_steps", 0))
-    return 0
+    """The snapshot phase to shade: that of the first of ``variants`` that is not a baseline."""
+    return next(
+        (scores.phase_steps(v) for v in variants if scores.variants[v].method != "baseline"), 0
+    )
 
 
 def legend_panels(labels: Sequence[Sequence[str]]) -> list[int]:

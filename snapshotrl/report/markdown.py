@@ -23,6 +23,7 @@ from .stats import (
     interval_estimates,
     probability_of_improvement,
     sample_efficiency_ratio,
+    score_at,
     t_interval,
     welch_interval,
 )
@@ -232,8 +233,10 @@ def algo_section(
         for v in variants
         if (envs := scores.envs(v, baseline))
     ]
-    md += _against_baseline_table(comparisons, baseline) + _observations(
-        scores, comparisons, baseline, reps
+    md += (
+        _against_baseline_table(comparisons, baseline)
+        + _observations(scores, comparisons, baseline, reps)
+        + _phase_end_table(scores, comparisons, baseline)
     )
     shown = aggregate_variants(scores, baseline)[0]
     if len(shown) > 1 and paper and scores.algo in paper_curves():
@@ -455,16 +458,7 @@ def _env_observation(scores: Scores, c: _Comparison, env: str, baseline: str, re
     else:
         d, low, high = welch_interval(xb, yb)
         difference = f"{d:+.2f} [{low:+.2f}, {high:+.2f}]"
-    if min(len(xb), len(yb)) < MIN_SEEDS_FOR_A_VERDICT:
-        verdict = f"too few seeds to tell (fewer than {MIN_SEEDS_FOR_A_VERDICT} on a side)"
-    else:
-        verdict = (
-            "**higher**"
-            if low > 0
-            else "**lower**"
-            if high < 0
-            else "not clearly different (the interval spans 0)"
-        )
+    verdict = _verdict(low, high, min(len(xb), len(yb)))
     final, half = (
         f"{what} {_reached(scores, c, env, baseline, fraction, reps)}"
         for fraction, what in ((1.0, "final score"), (0.5, "half of it"))
@@ -474,6 +468,61 @@ def _env_observation(scores: Scores, c: _Comparison, env: str, baseline: str, re
         f"{baseline}: {difference} (n = {len(xb)} vs {len(yb)}), {verdict}; reaches {baseline}'s "
         f"{final}, {half}."
     )
+
+
+def _verdict(low: float, high: float, fewest: int) -> str:
+    """What a difference's interval says, given the runs of its smaller side."""
+    if fewest < MIN_SEEDS_FOR_A_VERDICT:
+        return f"too few seeds to tell (fewer than {MIN_SEEDS_FOR_A_VERDICT} on a side)"
+    if low > 0:
+        return "**higher**"
+    if high < 0:
+        return "**lower**"
+    return "not clearly different (the interval spans 0)"
+
+
+def _phase_end_table(
+    scores: Scores, comparisons: Sequence[_Comparison], baseline: str
+) -> list[str]:
+    """Each variant with a snapshot phase against the baseline where its phase ends: the dip
+    that starting from snapshots costs, if any, while the student is judged from the env's own
+    starts."""
+    rows = []
+    for c in comparisons:
+        phase = scores.phase_steps(c.variant) if c.poi is not None else 0
+        if not phase or phase >= scores.steps[-1]:
+            continue
+        for env in c.envs:
+            x, y = (
+                np.array([score_at(scores.steps, curve, phase) for curve in scores.curves[v][env]])
+                for v in (c.variant, baseline)
+            )
+            if min(len(x), len(y)) < 2:
+                difference = f"{x.mean() - y.mean():+.2f} (one run on a side)"
+            else:
+                d, low, high = welch_interval(x, y)
+                difference = f"{d:+.2f} [{low:+.2f}, {high:+.2f}]: " + _verdict(
+                    low, high, min(len(x), len(y))
+                )
+            rows.append(
+                f"| {c.variant} | {env} | {phase:,} | {x.mean():.2f} | {y.mean():.2f} | "
+                f"{difference} | {len(x)} vs {len(y)} |"
+            )
+    if not rows:
+        return []
+    return [
+        "### At the end of the snapshot phase",
+        "",
+        f"Normalised score by the step the phase ends (the mean of each run's last {SMOOTH} evaluations up "
+        f"to it), against {baseline}'s by the same step; difference with a 95% Welch t interval over seeds. "
+        "The student is evaluated from the env's own starts all along, so a negative difference is what "
+        "the phase's snapshot starts cost it by then.",
+        "",
+        f"| variant | env | phase ends | score | {baseline} | difference | runs |",
+        "|---|---|---|---|---|---|---|",
+        *rows,
+        "",
+    ]
 
 
 def _reached(

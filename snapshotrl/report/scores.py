@@ -376,6 +376,15 @@ class Scores:
         """The names of its variants, by method and then by their settings (see _variant_order)."""
         return [v.name for v in _variant_order(self.variants.values())]
 
+    def phase_steps(self, variant: str) -> int:
+        """Where ``variant``'s snapshot phase ends, in the steps of this grid (0: a baseline, which
+        has none, and none on a count of all steps, where each run's phase ends elsewhere)."""
+        if self.x == "all-steps" or self.variants[variant].method == "baseline":
+            return 0
+        for runs in self.runs.get(variant, {}).values():
+            return int(runs[0].config.get("phase_steps", 0))
+        return 0
+
     def untagged(self, methods: Sequence[str]) -> list[str]:
         """The names of the variants that are ``methods`` at their defaults, in that order."""
         names = {variant: name for name, variant in self.variants.items()}

@@ -171,6 +171,19 @@ def final_score(steps: np.ndarray, curve: np.ndarray) -> float:
     return float(np.mean(np.asarray(curve)[-last:]))
 
 
+def score_at(steps: np.ndarray, curve: np.ndarray, step: int, window: int = SMOOTH) -> float:
+    """The score a run has reached by ``step``: the mean of its last ``window`` evaluations at
+    or before it (one evaluation of a few episodes is too noisy to stand alone).
+
+    >>> score_at(np.arange(0, 101, 10), np.arange(11.0), 50, window=2)  # the evaluations at 40 and 50
+    4.5
+    """
+    upto = np.flatnonzero(np.asarray(steps) <= step)
+    if not len(upto):
+        raise ValueError(f"no evaluation at or before step {step}")
+    return float(np.mean(np.asarray(curve)[upto[-window:]]))
+
+
 def bootstrap_ratio(
     steps: np.ndarray,
     baseline: np.ndarray,

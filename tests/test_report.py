@@ -692,3 +692,17 @@ def test_the_dip_at_the_end_of_the_phase_is_measured_where_the_phase_ends(tmp_pa
     assert f"| 50,000 | 0.00 | {baseline:.2f} | {-baseline:+.2f} [" in row
     assert "**lower** | 3 vs 3 |" in row
     assert not any(x.startswith("| baseline |") for x in table[:8])
+
+
+def test_a_folder_of_links_to_runs_is_a_folder_of_runs(tmp_path):
+    kept = tmp_path / "kept"
+    for seed in (1, 2):
+        write_run(kept, "Hopper-v4", "s3rl", seed, np.minimum(STEPS / 50_000, 1.0))
+    links = tmp_path / "links"
+    links.mkdir()
+    for run in kept.iterdir():
+        (links / run.name).symlink_to(run, target_is_directory=True)
+    (links / "loop").symlink_to(links, target_is_directory=True)  # a link back up the tree
+    runs = report.find_runs([links])
+    assert sorted(r.seed for r in runs) == [1, 2]
+    assert all(r.path.parent == links for r in runs)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 from collections import defaultdict
 from collections.abc import Iterable, Iterator, Sequence
@@ -173,10 +174,26 @@ def _collection_steps(
     return None
 
 
+def _config_files(root: Path) -> list[Path]:
+    """Every config.json under ``root``, through symbolic links to run folders too (a folder
+    of links to runs kept elsewhere is a folder of runs), each real folder once (a link
+    back up the tree ends there)."""
+    found, seen = [], set()
+    for folder, subfolders, files in os.walk(root, followlinks=True):
+        real = os.path.realpath(folder)
+        if real in seen:
+            subfolders.clear()
+            continue
+        seen.add(real)
+        if "config.json" in files:
+            found.append(Path(folder) / "config.json")
+    return sorted(found)
+
+
 def _runs_under(root: Path) -> Iterator[tuple[Run, dict[str, tuple[str, Any]]]]:
     if not root.exists():
         raise FileNotFoundError(f"no runs folder at {root}")
-    for config_path in sorted(root.rglob("config.json")):
+    for config_path in _config_files(root):
         run_dir = RunDir(config_path.parent)
         if not run_dir.evaluations.exists():
             continue

@@ -409,6 +409,17 @@ def _headline_entry(scores: Scores, c: _Comparison, baseline: str, reps: int) ->
         value, interval = c.ratios[fraction]
         return {**value, "ci": interval[:2], "never_reached_fraction": interval[2]}
 
+    phase_end = {
+        env: {
+            "steps": end.steps,
+            "score": end.score,
+            "baseline": end.baseline,
+            "difference": end.difference,
+            "runs": end.runs,
+        }
+        for env in c.envs
+        if (end := _phase_end(scores, c, env, baseline)) is not None
+    }
     return {
         "envs": c.envs,
         "runs": c.seeds * len(c.envs),
@@ -421,6 +432,7 @@ def _headline_entry(scores: Scores, c: _Comparison, baseline: str, reps: int) ->
         "probability_of_improvement": c.poi,
         "ratio_at_baseline_final": ratio(1.0),
         "ratio_at_half": ratio(0.5),
+        "phase_end": phase_end,  # env -> the variant against the baseline where its phase ends
     }
 
 
@@ -481,6 +493,32 @@ def _verdict(low: float, high: float, fewest: int) -> str:
     return "not clearly different (the interval spans 0)"
 
 
+@dataclass
+class _PhaseEnd:
+    """A variant against the baseline on one env, by the step its snapshot phase ends."""
+
+    steps: int
+    score: float  # the variant's mean normalised score by then
+    baseline: float  # the baseline's
+    difference: Interval  # with Welch's 95% interval (the point three times: one run a side)
+    runs: tuple[int, int]  # the variant's, the baseline's
+
+
+def _phase_end(scores: Scores, c: _Comparison, env: str, baseline: str) -> _PhaseEnd | None:
+    """``c.variant`` against the baseline on ``env`` where its phase ends (None: it has no phase
+    inside the runs, or it is the baseline)."""
+    phase = scores.phase_steps(c.variant) if c.poi is not None else 0
+    if not phase or phase >= scores.steps[-1]:
+        return None
+    x, y = (
+        np.array([score_at(scores.steps, curve, phase) for curve in scores.curves[v][env]])
+        for v in (c.variant, baseline)
+    )
+    d = float(x.mean() - y.mean())
+    difference = welch_interval(x, y) if min(len(x), len(y)) > 1 else (d, d, d)
+    return _PhaseEnd(phase, float(x.mean()), float(y.mean()), difference, (len(x), len(y)))
+
+
 def _phase_end_table(
     scores: Scores, comparisons: Sequence[_Comparison], baseline: str
 ) -> list[str]:
@@ -489,24 +527,19 @@ def _phase_end_table(
     starts."""
     rows = []
     for c in comparisons:
-        phase = scores.phase_steps(c.variant) if c.poi is not None else 0
-        if not phase or phase >= scores.steps[-1]:
-            continue
         for env in c.envs:
-            x, y = (
-                np.array([score_at(scores.steps, curve, phase) for curve in scores.curves[v][env]])
-                for v in (c.variant, baseline)
-            )
-            if min(len(x), len(y)) < 2:
-                difference = f"{x.mean() - y.mean():+.2f} (one run on a side)"
+            if (end := _phase_end(scores, c, env, baseline)) is None:
+                continue
+            d, low, high = end.difference
+            if min(end.runs) < 2:
+                difference = f"{d:+.2f} (one run on a side)"
             else:
-                d, low, high = welch_interval(x, y)
                 difference = f"{d:+.2f} [{low:+.2f}, {high:+.2f}]: " + _verdict(
-                    low, high, min(len(x), len(y))
+                    low, high, min(end.runs)
                 )
             rows.append(
-                f"| {c.variant} | {env} | {phase:,} | {x.mean():.2f} | {y.mean():.2f} | "
-                f"{difference} | {len(x)} vs {len(y)} |"
+                f"| {c.variant} | {env} | {end.steps:,} | {end.score:.2f} | {end.baseline:.2f} | "
+                f"{difference} | {end.runs[0]} vs {end.runs[1]} |"
             )
     if not rows:
         return []

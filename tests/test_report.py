@@ -694,7 +694,7 @@ def test_the_dip_at_the_end_of_the_phase_is_measured_where_the_phase_ends(tmp_pa
     assert not any(x.startswith("| baseline |") for x in table[:8])
     end = json.loads((out / "headline.json").read_text())["td3/s3rl"]["phase_end"]["Hopper-v4"]
     assert end["steps"] == 50_000 and end["runs"] == [3, 3]
-    assert end["difference"][0] == pytest.approx(-baseline) and end["difference"][2] < 0
+    assert end["difference"] == pytest.approx(-baseline) and end["ci"][0] < end["ci"][1] < 0
 
 
 def test_a_folder_of_links_to_runs_is_a_folder_of_runs(tmp_path):

@@ -414,7 +414,8 @@ def _headline_entry(scores: Scores, c: _Comparison, baseline: str, reps: int) ->
             "steps": end.steps,
             "score": end.score,
             "baseline": end.baseline,
-            "difference": end.difference,
+            "difference": end.difference[0],
+            "ci": None if min(end.runs) < 2 else end.difference[1:],
             "runs": end.runs,
         }
         for env in c.envs
@@ -464,13 +465,7 @@ def _env_observation(scores: Scores, c: _Comparison, env: str, baseline: str, re
     """How a variant's final score and its speed compare with the baseline's on one env."""
     xb = np.array([final_score(scores.steps, curve) for curve in scores.curves[c.variant][env]])
     yb = np.array([final_score(scores.steps, curve) for curve in scores.curves[baseline][env]])
-    if min(len(xb), len(yb)) < 2:
-        d, low, high = float(xb.mean() - yb.mean()), float("nan"), float("nan")
-        difference = f"{d:+.2f} (no interval with one run on a side)"
-    else:
-        d, low, high = welch_interval(xb, yb)
-        difference = f"{d:+.2f} [{low:+.2f}, {high:+.2f}]"
-    verdict = _verdict(low, high, min(len(xb), len(yb)))
+    difference, verdict = _difference_text(_difference(xb, yb), min(len(xb), len(yb)))
     final, half = (
         f"{what} {_reached(scores, c, env, baseline, fraction, reps)}"
         for fraction, what in ((1.0, "final score"), (0.5, "half of it"))
@@ -482,15 +477,30 @@ def _env_observation(scores: Scores, c: _Comparison, env: str, baseline: str, re
     )
 
 
-def _verdict(low: float, high: float, fewest: int) -> str:
-    """What a difference's interval says, given the runs of its smaller side."""
+def _difference(x: np.ndarray, y: np.ndarray) -> Interval:
+    """Mean(x) - mean(y) with Welch's 95% interval (NaN bounds with one run on a side)."""
+    if min(len(x), len(y)) < 2:
+        return float(x.mean() - y.mean()), float("nan"), float("nan")
+    return welch_interval(x, y)
+
+
+def _difference_text(difference: Interval, fewest: int) -> tuple[str, str]:
+    """A difference with its interval, and what the interval says given the runs of the smaller
+    side."""
+    d, low, high = difference
+    if fewest < 2:
+        text = f"{d:+.2f} (no interval with one run on a side)"
+    else:
+        text = f"{d:+.2f} [{low:+.2f}, {high:+.2f}]"
     if fewest < MIN_SEEDS_FOR_A_VERDICT:
-        return f"too few seeds to tell (fewer than {MIN_SEEDS_FOR_A_VERDICT} on a side)"
-    if low > 0:
-        return "**higher**"
-    if high < 0:
-        return "**lower**"
-    return "not clearly different (the interval spans 0)"
+        verdict = f"too few seeds to tell (fewer than {MIN_SEEDS_FOR_A_VERDICT} on a side)"
+    elif low > 0:
+        verdict = "**higher**"
+    elif high < 0:
+        verdict = "**lower**"
+    else:
+        verdict = "not clearly different (the interval spans 0)"
+    return text, verdict
 
 
 @dataclass
@@ -500,7 +510,7 @@ class _PhaseEnd:
     steps: int
     score: float  # the variant's mean normalised score by then
     baseline: float  # the baseline's
-    difference: Interval  # with Welch's 95% interval (the point three times: one run a side)
+    difference: Interval  # with Welch's 95% interval (NaN bounds with one run on a side)
     runs: tuple[int, int]  # the variant's, the baseline's
 
 
@@ -514,9 +524,7 @@ def _phase_end(scores: Scores, c: _Comparison, env: str, baseline: str) -> _Phas
         np.array([score_at(scores.steps, curve, phase) for curve in scores.curves[v][env]])
         for v in (c.variant, baseline)
     )
-    d = float(x.mean() - y.mean())
-    difference = welch_interval(x, y) if min(len(x), len(y)) > 1 else (d, d, d)
-    return _PhaseEnd(phase, float(x.mean()), float(y.mean()), difference, (len(x), len(y)))
+    return _PhaseEnd(phase, float(x.mean()), float(y.mean()), _difference(x, y), (len(x), len(y)))
 
 
 def _phase_end_table(
@@ -530,13 +538,7 @@ def _phase_end_table(
         for env in c.envs:
             if (end := _phase_end(scores, c, env, baseline)) is None:
                 continue
-            d, low, high = end.difference
-            if min(end.runs) < 2:
-                difference = f"{d:+.2f} (one run on a side)"
-            else:
-                difference = f"{d:+.2f} [{low:+.2f}, {high:+.2f}]: " + _verdict(
-                    low, high, min(end.runs)
-                )
+            difference = ": ".join(_difference_text(end.difference, min(end.runs)))
             rows.append(
                 f"| {c.variant} | {env} | {end.steps:,} | {end.score:.2f} | {end.baseline:.2f} | "
                 f"{difference} | {end.runs[0]} vs {end.runs[1]} |"

@@ -18,6 +18,15 @@ def _positive(text: str) -> int:
     return int_at_least(1)(text)
 
 
+def _until(text: str) -> float:
+    from .sweep import parse_until
+
+    try:
+        return parse_until(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error).removeprefix(f"--until {text!r}: ")) from None
+
+
 def _parser() -> argparse.ArgumentParser:
     from .algos.config import ALGORITHMS
 
@@ -139,6 +148,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     sweep.add_argument(
         "--cpus", type=_positive, help="cores of the local Ray (default: all); one run per core"
+    )
+    sweep.add_argument(
+        "--until",
+        type=_until,
+        metavar="WHEN",
+        help="a time to be done by (+3h, +90m, HH:MM, or 2026-12-20 18:00), as a job with a "
+        "wall-clock limit has: a run starts only when a core is free and its estimate (from the "
+        "finished runs in out, +10%%) says it ends by then; the rest are left for a later sweep",
     )
     _add_trust_pickle(sweep)
     sweep.add_argument(
@@ -363,7 +380,17 @@ def _train(args: argparse.Namespace) -> None:
 
 def _sweep(args: argparse.Namespace) -> int:
     from .algos.cli_args import parse_assignments
-    from .sweep import conflicts, estimate_line, grid, load_sweep, preflight, run_sweep, status
+    from .sweep import (
+        clock_text,
+        conflicts,
+        estimate_line,
+        grid,
+        load_sweep,
+        plan_until,
+        preflight,
+        run_sweep,
+        status,
+    )
 
     spec = load_sweep(args.spec) if args.spec else {}
     overrides = {
@@ -389,23 +416,48 @@ def _sweep(args: argparse.Namespace) -> int:
     cells = grid(spec)
     if args.dry_run:  # exit status 1 if a run would be refused, as the sweep itself would end
         checked: dict = {}
-        refused, startable = 0, []
+        states, problems = {}, {}
         for cell in cells:
-            state = status(cell, out)
+            states[cell.name] = state = status(cell, out)
             if state == "conflict":
-                problem = f"its directory holds a run with other {', '.join(conflicts(cell, out))}"
-            else:
-                problem = preflight(cell, checked) if state in ("new", "started") else None
-            refused += problem is not None
-            startable += [cell] if problem is None else []
-            print(f"{state:8} {cell.name}" + (f"  (cannot start: {problem})" if problem else ""))
+                problems[cell.name] = (
+                    f"its directory holds a run with other {', '.join(conflicts(cell, out))}"
+                )
+            elif state in ("new", "started") and (problem := preflight(cell, checked)):
+                problems[cell.name] = problem
+        startable = [c for c in cells if states[c.name] in ("new", "started")]
+        startable = [c for c in startable if c.name not in problems]
+        cores = args.cpus or os.cpu_count() or 1
+        plan = {}
+        if args.until is not None:  # a cluster's cores are counted when it starts: here, ours
+            plan = {
+                cell.name: (start, why)
+                for cell, start, why in plan_until(startable, out, cores, args.until)
+            }
+        for cell in cells:
+            line = f"{states[cell.name]:8} {cell.name}"
+            if cell.name in problems:
+                line += f"  (cannot start: {problems[cell.name]})"
+            elif cell.name in plan:
+                start, why = plan[cell.name]
+                line += (
+                    f"  (left for later: {why})" if why else f"  (starts about {clock_text(start)})"
+                )
+            print(line)
+        refused = len(problems)
         print(f"{len(cells)} runs in {out}" + (f", {refused} of them refused" if refused else ""))
-        if estimate := estimate_line(
-            startable, out, None if args.address else args.cpus or os.cpu_count()
-        ):
+        if estimate := estimate_line(startable, out, None if args.address else cores):
             print(estimate)
+        if plan:
+            later = sum(why is not None for _, why in plan.values())
+            print(
+                f"until {clock_text(args.until)}: {len(plan) - later} of the {len(plan)} runs to go "
+                f"would start, {later} left for later"
+                + (f" (planned at {cores} at a time)" if args.address else "")
+            )
         return 1 if refused else 0
-    return 0 if run_sweep(cells, out, address=args.address, cpus=args.cpus).ok else 1
+    run = run_sweep(cells, out, address=args.address, cpus=args.cpus, until=args.until)
+    return 0 if run.ok else 1
 
 
 def _report(args: argparse.Namespace) -> None:

@@ -19,6 +19,7 @@ docs/experiments.md.
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import itertools
 import json
@@ -468,13 +469,9 @@ def status(cell: Cell, out: str | os.PathLike) -> str:
     return "started"
 
 
-def time_estimate(
-    cells: Iterable[Cell], out: str | os.PathLike
-) -> tuple[list[float], int, list[str]]:
-    """How long each cell still to run (new, or to resume) would take on this processor: its
-    steps to go, at the median seconds a step of the finished runs of the same algorithm and
-    env in ``out`` made on it. Returns those seconds, the finished runs that went into them,
-    and the ``algo env`` pairs with no such run to go by (their cells not counted)."""
+def seconds_per_step(out: str | os.PathLike) -> dict[tuple[str, str], list[float]]:
+    """``(algorithm, env id)`` -> the seconds a step of each finished run in ``out`` made on
+    this processor (runs it cannot read, or resumed on another processor, left out)."""
     here = cpu_model()
     per_step: dict[tuple[str, str], list[float]] = {}
     for config_path in Path(out).glob(f"*/{CONFIG}"):
@@ -487,20 +484,126 @@ def time_estimate(
             continue
         _, seconds, steps = timing
         per_step.setdefault((config["algorithm"], config.get("env_id")), []).append(seconds / steps)
+    return per_step
+
+
+def seconds_left(
+    cell: Cell, out: str | os.PathLike, per_step: dict[tuple[str, str], list[float]]
+) -> float | None:
+    """How long the cell's run would take from where it is (new: from step 0; killed: from its
+    last evaluation), at the median of ``per_step``'s runs of its algorithm and env; None with
+    none to go by."""
+    times = per_step.get((cell.algo, cell.settings["env_id"]))
+    if not times:
+        return None
+    length = cell.settings.get("total_timesteps", defaults_of(cell.algo)["total_timesteps"])
+    done = max(RunDir(Path(out) / cell.name).evaluated_returns(), default=0)
+    return max(length - done, 0) * statistics.median(times)
+
+
+def time_estimate(
+    cells: Iterable[Cell], out: str | os.PathLike
+) -> tuple[list[float], int, list[str]]:
+    """How long each cell still to run (new, or to resume) would take on this processor
+    (:func:`seconds_left`). Returns those seconds, the finished runs that went into them, and
+    the ``algo env`` pairs with no such run to go by (their cells not counted)."""
+    per_step = seconds_per_step(out)
     times, used, missing = [], set(), []
     for cell in cells:
         if status(cell, out) not in ("new", "started"):
             continue
         key = (cell.algo, cell.settings["env_id"])
-        if key not in per_step:
+        seconds = seconds_left(cell, out, per_step)
+        if seconds is None:
             missing.append(f"{cell.algo} {key[1]}")
             continue
-        length = cell.settings.get("total_timesteps", defaults_of(cell.algo)["total_timesteps"])
-        done = max(RunDir(Path(out) / cell.name).evaluated_returns(), default=0)
-        times.append(max(length - done, 0) * statistics.median(per_step[key]))
+        times.append(seconds)
         used.add(key)
     runs = sum(len(per_step[key]) for key in used)
     return times, runs, sorted(set(missing))
+
+
+# --until starts a run only if its estimate times this fits: runs of one kind on one processor
+# differ by a few percent, and a run cut off at the deadline loses what it did since its last
+# checkpoint.
+UNTIL_MARGIN = 1.1
+
+
+def parse_until(text: str, now: float | None = None) -> float:
+    """The time ``--until`` names, in seconds since the epoch: ``+3h``, ``+90m`` or ``+2h30m``
+    from now; ``HH:MM``, the next time the clock shows it; or a local date and time in ISO
+    form, ``2026-12-20 18:00``.
+
+    >>> from datetime import datetime
+    >>> start = datetime(2026, 12, 20, 9, 30).timestamp()
+    >>> parse_until("+2h30m", start) - start
+    9000.0
+    >>> datetime.fromtimestamp(parse_until("08:00", start))  # 08:00 has passed: tomorrow's
+    datetime.datetime(2026, 12, 21, 8, 0)
+    """
+    from datetime import datetime, timedelta
+
+    now = time.time() if now is None else now
+    text = text.strip()
+    if relative := re.fullmatch(r"\+(?:(\d+)h)?(?:(\d+)m)?", text):
+        if relative.group(1) or relative.group(2):
+            return now + 3600 * int(relative.group(1) or 0) + 60 * int(relative.group(2) or 0)
+    elif clock := re.fullmatch(r"(\d{1,2}):(\d{2})", text):
+        hour, minute = int(clock.group(1)), int(clock.group(2))
+        if hour < 24 and minute < 60:
+            today = datetime.fromtimestamp(now).replace(
+                hour=hour, minute=minute, second=0, microsecond=0
+            )
+            return (today if today.timestamp() > now else today + timedelta(days=1)).timestamp()
+    else:
+        with contextlib.suppress(ValueError):
+            return datetime.fromisoformat(text).timestamp()
+    raise ValueError(
+        f"--until {text!r}: give +3h, +90m or +2h30m from now, HH:MM, or 2026-12-20 18:00"
+    )
+
+
+def too_late(
+    seconds: float | None, cell: Cell, out: str | os.PathLike, start: float, until: float
+) -> str | None:
+    """Why the cell's run, started at ``start`` and taking ``seconds`` (None: unknown), would
+    not end by ``until`` (:data:`UNTIL_MARGIN` included); None if it would."""
+    if seconds is None:
+        return (
+            f"no finished {cell.algo} {cell.settings['env_id']} run on this processor in {out} "
+            "to estimate its time from (run one without --until)"
+        )
+    if start + UNTIL_MARGIN * seconds > until:
+        return (
+            f"about {seconds / 60:.0f} min, {max(until - start, 0) / 60:.0f} min left before "
+            + clock_text(until)
+        )
+    return None
+
+
+def plan_until(
+    cells: Iterable[Cell],
+    out: str | os.PathLike,
+    slots: int,
+    until: float,
+    now: float | None = None,
+) -> list[tuple[Cell, float | None, str | None]]:
+    """What ``--until`` would do with the cells still to run, ``slots`` at a time in their
+    order: each cell starts when a slot is free, if it would end in time (:func:`too_late`),
+    and is left for a later sweep if not. ``(cell, start, None)`` for one that starts,
+    ``(cell, None, why)`` for one left for later."""
+    per_step = seconds_per_step(out)
+    free = [time.time() if now is None else now] * max(slots, 1)  # when each slot is next free
+    plan: list[tuple[Cell, float | None, str | None]] = []
+    for cell in cells:
+        seconds = seconds_left(cell, out, per_step)
+        slot = free.index(min(free))
+        if why := too_late(seconds, cell, out, free[slot], until):
+            plan.append((cell, None, why))
+            continue
+        plan.append((cell, free[slot], None))
+        free[slot] += seconds
+    return plan
 
 
 def estimate_line(cells: Iterable[Cell], out: str | os.PathLike, cpus: int | None) -> str:
@@ -617,6 +720,7 @@ class SweepResult:
     done: list[str] = field(default_factory=list)  # ran (or resumed) to the end now
     skipped: list[str] = field(default_factory=list)  # already finished before
     failed: dict[str, str] = field(default_factory=dict)  # name -> error
+    later: dict[str, str] = field(default_factory=dict)  # --until: not started, name -> why
 
     @property
     def ok(self) -> bool:
@@ -630,12 +734,18 @@ def run_sweep(
     address: str | None = None,
     cpus: int | None = None,
     progress: bool = True,
+    until: float | None = None,
 ) -> SweepResult:
     """Run the cells that are not finished on Ray, one core each; skip the finished ones.
 
     ``address``: an existing Ray cluster (``"auto"``, ``"ray://host:10001"``); ``None`` starts a
     local Ray with ``cpus`` cores (default: all). Each outcome is appended to
     ``out/sweep_log.jsonl`` as it comes in, so a crash of the sweep itself loses nothing.
+
+    ``until`` (seconds since the epoch, :func:`parse_until`): a time to be done by, as a job
+    with a wall-clock limit has. Runs are then started one per free core, in order, each only
+    if its estimate (:func:`seconds_left`, with :data:`UNTIL_MARGIN`) says it ends by then; the
+    others are left for a later sweep (``SweepResult.later``), which finds them as new.
     """
     try:
         import ray
@@ -680,6 +790,18 @@ def run_sweep(
         return result
     if estimate := estimate_line(todo, out, None if address else cpus or os.cpu_count()):
         _say(f"sweep: {estimate}")
+    if until is not None:  # what could not end in time even if started now never will
+        per_step = seconds_per_step(out)
+        for cell in list(todo):
+            if why := too_late(seconds_left(cell, out, per_step), cell, out, time.time(), until):
+                todo.remove(cell)
+                result.later[cell.name] = why
+                _say(f"later  {cell.name}: {why}")
+        if not todo:
+            _say(
+                f"sweep: no run would end by {clock_text(until)}; {len(result.later)} left for later"
+            )
+            return result
 
     started_here = not ray.is_initialized()
     if started_here:
@@ -693,10 +815,32 @@ def run_sweep(
         init = {"address": address} if address else {"num_cpus": cpus or os.cpu_count() or 1}
         ray.init(**init, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
     remote = ray.remote(num_cpus=1, max_retries=0)(run_cell)
-    pending = {remote.remote(cell, str(out)): cell for cell in todo}
+    # Without --until every run is handed to Ray at once, which queues them; with it, one per
+    # free core, so that each is checked against the time left when it would really start.
+    slots = len(todo)
+    if until is not None:
+        slots = (
+            int(ray.cluster_resources().get("CPU", 1)) if address else cpus or os.cpu_count() or 1
+        )
+    queue, pending = list(todo), {}
     log = out / "sweep_log.jsonl"
     bar = _progress_bar(len(todo), progress)
+
+    def start_more() -> None:
+        per_step = seconds_per_step(out) if until is not None else {}
+        while queue and len(pending) < slots:
+            cell = queue.pop(0)
+            if until is not None and (
+                why := too_late(seconds_left(cell, out, per_step), cell, out, time.time(), until)
+            ):
+                result.later[cell.name] = why
+                bar.update(1) if bar else None
+                _say(f"later  {cell.name}: {why}", bar)
+                continue
+            pending[remote.remote(cell, str(out))] = cell
+
     try:
+        start_more()
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=LINE_EVERY)
             if not ready:  # nothing finished for a while: where the runs are
@@ -721,6 +865,7 @@ def run_sweep(
                 message = f"FAILED {cell.name}: {outcome['error']}"
             bar.update(1) if bar else None
             _say(message, bar)
+            start_more()
     finally:
         if bar:
             bar.close()
@@ -728,9 +873,22 @@ def run_sweep(
             ray.shutdown()
     _say(
         f"sweep: {len(result.done)} finished now, {len(result.skipped)} before, {len(result.failed)} failed"
+        + (
+            f", {len(result.later)} left for later (not done by {clock_text(until)})"
+            if result.later
+            else ""
+        )
         + (f" (tracebacks in {log})" if result.failed else "")
     )
     return result
+
+
+def clock_text(when: float | None) -> str:
+    """``18:00``, or ``2026-12-21 18:00`` when that is not today."""
+    if when is None:
+        return ""
+    today = time.strftime("%Y-%m-%d") == time.strftime("%Y-%m-%d", time.localtime(when))
+    return time.strftime("%H:%M" if today else "%Y-%m-%d %H:%M", time.localtime(when))
 
 
 LINE_EVERY = 60.0  # seconds between lines on the runs under way, when none finishes

@@ -435,23 +435,32 @@ def test_a_run_started_from_a_dataset_resumes_whatever_teacher_is_named(tmp_path
     )  # a resume keeps the record
 
 
+def timed_run(
+    folder, seconds, cpu=None, steps=1000, total=1000, resumed_on=None, env="Pendulum-v1"
+):
+    """A TD3 run's files as a finished (or, with steps < total, killed) run leaves them: its
+    wall time at its last evaluation, on this processor unless ``cpu`` says otherwise."""
+    from snapshotrl.runs import cpu_model
+
+    folder.mkdir()
+    config = {"algorithm": "td3", "env_id": env, "total_timesteps": total}
+    (folder / "config.json").write_text(json.dumps({**config, "method": "baseline", "seed": 9}))
+    versions = {"cpu": cpu or cpu_model()}
+    if resumed_on:
+        versions["resumed_with"] = [{"cpu": resumed_on}]
+    (folder / "versions.json").write_text(json.dumps(versions))
+    (folder / "evaluations.csv").write_text(
+        "step,return_mean,return_std,episode_lengths,returns,wall_time,in_phase,teacher_steps\n"
+        f"0,-1,0,200,-1,0.0,0,0\n{steps},-1,0,200,-1,{seconds},0,0\n"
+    )
+
+
 def test_a_sweep_says_how_long_its_runs_will_take_from_the_runs_done_here(tmp_path):
-    from snapshotrl.runs import RunDir, cpu_model
+    from snapshotrl.runs import RunDir
     from snapshotrl.sweep import estimate_line, time_estimate
 
-    def run(name, seconds, cpu=None, steps=1000, total=1000, resumed_on=None):
-        folder = tmp_path / name
-        folder.mkdir()
-        config = {"algorithm": "td3", "env_id": "Pendulum-v1", "total_timesteps": total}
-        (folder / "config.json").write_text(json.dumps({**config, "method": "baseline", "seed": 9}))
-        versions = {"cpu": cpu or cpu_model()}
-        if resumed_on:
-            versions["resumed_with"] = [{"cpu": resumed_on}]
-        (folder / "versions.json").write_text(json.dumps(versions))
-        (folder / "evaluations.csv").write_text(
-            "step,return_mean,return_std,episode_lengths,returns,wall_time,in_phase,teacher_steps\n"
-            f"0,-1,0,200,-1,0.0,0,0\n{steps},-1,0,200,-1,{seconds},0,0\n"
-        )
+    def run(name, seconds, **kwargs):
+        timed_run(tmp_path / name, seconds, **kwargs)
 
     run("a", 100.0)
     run("b", 300.0)
@@ -477,3 +486,117 @@ def test_a_sweep_says_how_long_its_runs_will_take_from_the_runs_done_here(tmp_pa
     assert estimate_line([], tmp_path, cpus=2) == ""  # nothing to run: nothing to say
     (tmp_path / "b" / "evaluations.csv").write_text("step,return_mean\n0,x\n5")  # broken
     assert time_estimate(cells, tmp_path)[1] == 2  # a run it cannot read is left out
+
+
+def test_until_reads_a_duration_a_clock_time_or_a_date():
+    from datetime import datetime
+
+    from snapshotrl.sweep import parse_until
+
+    start = datetime(2026, 12, 20, 9, 30).timestamp()
+    assert parse_until("+3h", start) - start == 3 * 3600
+    assert parse_until("+90m", start) - start == 90 * 60
+    assert datetime.fromtimestamp(parse_until("12:15", start)) == datetime(2026, 12, 20, 12, 15)
+    assert datetime.fromtimestamp(parse_until("9:30", start)) == datetime(2026, 12, 21, 9, 30)
+    assert datetime.fromtimestamp(parse_until("2026-12-22 18:00", start)).day == 22
+    for bad in ("soon", "+", "+3", "25:00", "12:75", "3h"):
+        with pytest.raises(ValueError, match="give \\+3h, \\+90m"):
+            parse_until(bad, start)
+    with pytest.raises(SystemExit):  # the command line says it in one line, before anything runs
+        main(["sweep", "--env", "Pendulum-v1", "--until", "soon", "--dry-run"])
+
+
+def until_cells(tmp_path, seeds=(1, 2, 3, 4), env="Pendulum-v1"):
+    """Cells of 1000 steps whose estimate, from one finished run of 500 s, is 500 s each."""
+    timed_run(tmp_path / "finished", 500.0)
+    spec = {"env": env, "method": "baseline", "seed": list(seeds), "total_timesteps": 1000}
+    return grid(spec)
+
+
+def test_until_starts_a_run_only_where_it_would_end_in_time(tmp_path):
+    from snapshotrl.sweep import UNTIL_MARGIN, plan_until
+
+    cells = until_cells(tmp_path) + grid({"env": "Hopper-v4", "method": "baseline", "seed": 1})
+    now = 1_000_000.0
+    # Two at a time, 1200 s: two start now, the next two at 500 s would end at 500 + 1.1 * 500.
+    plan = plan_until(cells, tmp_path, slots=2, until=now + 1100, now=now)
+    assert [start for _, start, _ in plan[:4]] == [now, now, now + 500, now + 500]
+    assert [why for _, _, why in plan[:4]] == [None] * 4
+    assert "no finished td3 Hopper-v4 run" in plan[4][2]  # nothing to go by: not started
+    # 1000 s: the last two would end at 500 + 550 = 1050: left for later, and say by how much.
+    plan = plan_until(cells[:4], tmp_path, slots=2, until=now + 1000, now=now)
+    assert [start is not None for _, start, _ in plan] == [True, True, False, False]
+    assert plan[2][2].startswith("about 8 min, 8 min left before")
+    # A killed run resumes from its last evaluation: only its steps to go count.
+    timed_run(tmp_path / cells[3].name, 100.0, steps=900, total=1000)
+    until = now + 500 + 100 * 0.5 * UNTIL_MARGIN  # 500 s, then 50 s with its margin
+    plan = plan_until(cells[2:4], tmp_path, slots=1, until=until, now=now)
+    assert [start for _, start, _ in plan] == [now, now + 500]
+    plan = plan_until(cells[2:4], tmp_path, slots=1, until=until - 1, now=now)
+    assert plan[1][2].startswith("about 1 min, ")
+
+
+class FakeRay:
+    """Ray's calls as run_sweep makes them, each run taking 500 s of a fake clock: which runs
+    are started, and when."""
+
+    def __init__(self, clock):
+        self.clock, self.started = clock, []
+
+    def is_initialized(self):
+        return False
+
+    def init(self, **kwargs):
+        self.cpus = kwargs["num_cpus"]
+
+    def shutdown(self):
+        pass
+
+    def remote(self, **kwargs):
+        ray = self
+
+        class Remote:
+            def __init__(self, function):
+                pass
+
+            def remote(self, cell, out):
+                ray.started.append((cell.name, ray.clock[0]))
+                return cell.name
+
+        return Remote
+
+    def wait(self, refs, num_returns, timeout):
+        self.clock[0] += 500.0  # the oldest run under way ends
+        return refs[:1], refs[1:]
+
+    def get(self, ref):
+        return {"name": ref, "status": "done", "seconds": 500.0}
+
+
+def test_a_sweep_until_a_time_starts_runs_as_cores_free_and_leaves_the_rest(
+    tmp_path, monkeypatch, capsys
+):
+    import sys
+
+    from snapshotrl import sweep
+
+    clock = [1_000_000.0]
+    fake = FakeRay(clock)
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    monkeypatch.setattr(sweep.time, "time", lambda: clock[0])  # time.time, until the test ends
+    monkeypatch.setattr(sweep, "preflight", lambda cell, checked=None: None)
+    cells = until_cells(tmp_path, seeds=(1, 2, 3, 4, 5))
+    result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False, until=clock[0] + 1600)
+    # Two now; as each ends (500 s apart in the fake), the next, while 1.1 x 500 s still fits.
+    assert [t - 1_000_000.0 for _, t in fake.started] == [0.0, 0.0, 500.0, 1000.0]
+    assert [name for name, _ in fake.started] == [c.name for c in cells[:4]]
+    assert result.done == [c.name for c in cells[:4]] and list(result.later) == [cells[4].name]
+    assert not result.failed and result.ok  # left for later is not a failure
+    printed = capsys.readouterr().out
+    assert f"later  {cells[4].name}: about 8 min, " in printed and "1 left for later" in printed
+    # Nothing would end in time: Ray is not even started.
+    fake.started.clear()
+    monkeypatch.setattr(fake, "init", lambda **kwargs: pytest.fail("Ray started"))
+    result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False, until=clock[0] + 60)
+    assert not fake.started and len(result.later) == 5
+    assert "no run would end by" in capsys.readouterr().out

@@ -575,7 +575,7 @@ def too_late(
         )
     if start + UNTIL_MARGIN * seconds > until:
         return (
-            f"about {seconds / 60:.0f} min, {max(until - start, 0) / 60:.0f} min left before "
+            f"about {_duration(seconds)}, {_duration(max(until - start, 0))} left before "
             + clock_text(until)
         )
     return None
@@ -612,11 +612,11 @@ def estimate_line(cells: Iterable[Cell], out: str | os.PathLike, cpus: int | Non
     times, runs, missing = time_estimate(cells, out)
     line = ""
     if times:
-        line = f"time: about {sum(times) / 3600:.1f} h of one core"
+        line = f"time: about {_duration(sum(times))} of one core"
         if cpus and cpus > 1:  # never less than its longest run
             at_once = min(cpus, len(times))
             wall = max(sum(times) / at_once, max(times))
-            line += f", {wall / 3600:.1f} h at {at_once} at a time"
+            line += f", {_duration(wall)} at {at_once} at a time"
         line += f" (from {runs} finished run{'s' if runs != 1 else ''} in {out} on this processor)"
     if missing:
         line += (
@@ -624,6 +624,15 @@ def estimate_line(cells: Iterable[Cell], out: str | os.PathLike, cpus: int | Non
         ) + "no finished run here on this processor to go by for "
         line += ", ".join(missing)
     return line
+
+
+def _duration(seconds: float) -> str:
+    """``19.3 h``, or ``25 min`` under an hour.
+
+    >>> _duration(69_480), _duration(1500)
+    ('19.3 h', '25 min')
+    """
+    return f"{seconds / 3600:.1f} h" if seconds >= 3600 else f"{seconds / 60:.0f} min"
 
 
 def _log(out: Path, outcome: dict[str, Any]) -> None:

@@ -479,10 +479,12 @@ def test_a_sweep_says_how_long_its_runs_will_take_from_the_runs_done_here(tmp_pa
     assert times == pytest.approx([2000 * 0.3, 3000 * 0.3]) and runs == 3
     assert missing == ["td3 Hopper-v4"]
     line = estimate_line(cells, tmp_path, cpus=2)
-    assert line.startswith("time: about 0.4 h of one core, 0.2 h at 2 at a time (from 3 finished")
+    assert line.startswith("time: about 25 min of one core, 15 min at 2 at a time (from 3 finished")
     assert line.endswith("no finished run here on this processor to go by for td3 Hopper-v4")
     # One run left: it takes as long at 2 cores as at one.
-    assert "0.2 h of one core, 0.2 h at 1 at a time" in estimate_line(cells[1:2], tmp_path, cpus=2)
+    assert "15 min of one core, 15 min at 1 at a time" in estimate_line(
+        cells[1:2], tmp_path, cpus=2
+    )
     assert estimate_line([], tmp_path, cpus=2) == ""  # nothing to run: nothing to say
     (tmp_path / "b" / "evaluations.csv").write_text("step,return_mean\n0,x\n5")  # broken
     assert time_estimate(cells, tmp_path)[1] == 2  # a run it cannot read is left out

@@ -155,7 +155,9 @@ def _parser() -> argparse.ArgumentParser:
         metavar="WHEN",
         help="a time to be done by (+3h, +90m, HH:MM, or 2026-12-20 18:00), as a job with a "
         "wall-clock limit has: a run starts only when a core is free and its estimate (from the "
-        "finished runs in out, +10%%) says it ends by then; the rest are left for a later sweep",
+        "finished runs of its algorithm and env in out, +10%%) says it ends by then; the rest, "
+        "and runs with nothing to estimate them from, are left for a later sweep. Nothing is "
+        "stopped at WHEN",
     )
     _add_trust_pickle(sweep)
     sweep.add_argument(
@@ -386,6 +388,8 @@ def _sweep(args: argparse.Namespace) -> int:
         estimate_line,
         grid,
         load_sweep,
+        local_cores,
+        plan_line,
         plan_until,
         preflight,
         run_sweep,
@@ -427,13 +431,11 @@ def _sweep(args: argparse.Namespace) -> int:
                 problems[cell.name] = problem
         startable = [c for c in cells if states[c.name] in ("new", "started")]
         startable = [c for c in startable if c.name not in problems]
-        cores = args.cpus or os.cpu_count() or 1
-        plan = {}
-        if args.until is not None:  # a cluster's cores are counted when it starts: here, ours
-            plan = {
-                cell.name: (start, why)
-                for cell, start, why in plan_until(startable, out, cores, args.until)
-            }
+        cores = local_cores(args.cpus)
+        planned = []  # a cluster's cores are counted when it starts: planned here at ours
+        if args.until is not None:
+            planned = plan_until(startable, out, cores, args.until)
+        plan = {cell.name: (start, why) for cell, start, why in planned}
         for cell in cells:
             line = f"{states[cell.name]:8} {cell.name}"
             if cell.name in problems:
@@ -448,11 +450,9 @@ def _sweep(args: argparse.Namespace) -> int:
         print(f"{len(cells)} runs in {out}" + (f", {refused} of them refused" if refused else ""))
         if estimate := estimate_line(startable, out, None if args.address else cores):
             print(estimate)
-        if plan:
-            later = sum(why is not None for _, why in plan.values())
+        if planned:
             print(
-                f"until {clock_text(args.until)}: {len(plan) - later} of the {len(plan)} runs to go "
-                f"would start, {later} left for later"
+                plan_line(planned, args.until)
                 + (f" (planned at {cores} at a time)" if args.address else "")
             )
         return 1 if refused else 0

@@ -491,14 +491,25 @@ def seconds_left(
     cell: Cell, out: str | os.PathLike, per_step: dict[tuple[str, str], list[float]]
 ) -> float | None:
     """How long the cell's run would take from where it is (new: from step 0; killed: from its
-    last evaluation), at the median of ``per_step``'s runs of its algorithm and env; None with
-    none to go by."""
+    checkpoint, :func:`resumes_from`), at the median of ``per_step``'s runs of its algorithm and
+    env (any method: a step's cost is the algorithm's update); None with none to go by."""
     times = per_step.get((cell.algo, cell.settings["env_id"]))
     if not times:
         return None
     length = cell.settings.get("total_timesteps", defaults_of(cell.algo)["total_timesteps"])
-    done = max(RunDir(Path(out) / cell.name).evaluated_returns(), default=0)
+    done = resumes_from(RunDir(Path(out) / cell.name))
     return max(length - done, 0) * statistics.median(times)
+
+
+def resumes_from(run: RunDir) -> int:
+    """The step a killed run goes on from: its checkpoint's, 0 without one. TD3 and SAC save
+    one at each multiple of ``checkpoint_every``, after that step's evaluation, so it is the
+    last evaluation's step rounded down to one (PPO's come at the first rollout's end past
+    each ``checkpoint_every`` steps: this is up to a rollout or so past it)."""
+    if not run.checkpoint.exists():
+        return 0
+    every = (run.read_config() or {}).get("checkpoint_every") or 1
+    return max(run.evaluated_returns(), default=0) // every * every
 
 
 def time_estimate(
@@ -529,6 +540,11 @@ def time_estimate(
 UNTIL_MARGIN = 1.1
 
 
+def local_cores(cpus: int | None) -> int:
+    """The cores a local Ray gets: ``cpus``, or all of this machine's."""
+    return cpus or os.cpu_count() or 1
+
+
 def parse_until(text: str, now: float | None = None) -> float:
     """The time ``--until`` names, in seconds since the epoch: ``+3h``, ``+90m`` or ``+2h30m``
     from now; ``HH:MM``, the next time the clock shows it; or a local date and time in ISO
@@ -541,10 +557,21 @@ def parse_until(text: str, now: float | None = None) -> float:
     >>> datetime.fromtimestamp(parse_until("08:00", start))  # 08:00 has passed: tomorrow's
     datetime.datetime(2026, 12, 21, 8, 0)
     """
-    from datetime import datetime, timedelta
-
     now = time.time() if now is None else now
     text = text.strip()
+    when = _read_time(text, now)
+    if when is None:
+        raise ValueError(
+            f"--until {text!r}: give +3h, +90m or +2h30m from now, HH:MM, or 2026-12-20 18:00"
+        )
+    if when <= now:
+        raise ValueError(f"--until {text!r}: that is already past ({clock_text(when, now)})")
+    return when
+
+
+def _read_time(text: str, now: float) -> float | None:
+    from datetime import datetime, timedelta
+
     if relative := re.fullmatch(r"\+(?:(\d+)h)?(?:(\d+)m)?", text):
         if relative.group(1) or relative.group(2):
             return now + 3600 * int(relative.group(1) or 0) + 60 * int(relative.group(2) or 0)
@@ -558,16 +585,15 @@ def parse_until(text: str, now: float | None = None) -> float:
     else:
         with contextlib.suppress(ValueError):
             return datetime.fromisoformat(text).timestamp()
-    raise ValueError(
-        f"--until {text!r}: give +3h, +90m or +2h30m from now, HH:MM, or 2026-12-20 18:00"
-    )
+    return None
 
 
 def too_late(
     seconds: float | None, cell: Cell, out: str | os.PathLike, start: float, until: float
 ) -> str | None:
-    """Why the cell's run, started at ``start`` and taking ``seconds`` (None: unknown), would
-    not end by ``until`` (:data:`UNTIL_MARGIN` included); None if it would."""
+    """Why the cell's run, started at ``start`` and taking ``seconds`` (:func:`seconds_left`;
+    None: unknown), would not end by ``until``, :data:`UNTIL_MARGIN` included; None if it
+    would. The one rule of ``--until``, for the sweep and its dry run alike."""
     if seconds is None:
         return (
             f"no finished {cell.algo} {cell.settings['env_id']} run on this processor in {out} "
@@ -575,7 +601,8 @@ def too_late(
         )
     if start + UNTIL_MARGIN * seconds > until:
         return (
-            f"about {_duration(seconds)}, {_duration(max(until - start, 0))} left before "
+            f"needs about {_duration(UNTIL_MARGIN * seconds)} (its estimate + "
+            f"{UNTIL_MARGIN - 1:.0%}), {_duration(max(until - start, 0))} left before "
             + clock_text(until)
         )
     return None
@@ -629,10 +656,13 @@ def estimate_line(cells: Iterable[Cell], out: str | os.PathLike, cpus: int | Non
 def _duration(seconds: float) -> str:
     """``19.3 h``, or ``25 min`` under an hour.
 
-    >>> _duration(69_480), _duration(1500)
-    ('19.3 h', '25 min')
+    >>> _duration(69_480), _duration(3590), _duration(1500), _duration(20)
+    ('19.3 h', '1.0 h', '25 min', 'under a minute')
     """
-    return f"{seconds / 3600:.1f} h" if seconds >= 3600 else f"{seconds / 60:.0f} min"
+    minutes = round(seconds / 60)
+    if minutes >= 60:
+        return f"{seconds / 3600:.1f} h"
+    return f"{minutes} min" if minutes else "under a minute"
 
 
 def _log(out: Path, outcome: dict[str, Any]) -> None:
@@ -797,20 +827,25 @@ def run_sweep(
         if result.failed:
             _say(f"sweep: nothing to run; {len(result.failed)} refused")
         return result
-    if estimate := estimate_line(todo, out, None if address else cpus or os.cpu_count()):
-        _say(f"sweep: {estimate}")
-    if until is not None:  # what could not end in time even if started now never will
+    log = out / "sweep_log.jsonl"
+
+    def leave_for_later(cell: Cell, per_step: dict, bar: Any = None) -> bool:
+        """--until: leave the cell for a later sweep if it would not end in time from now."""
+        why = too_late(seconds_left(cell, out, per_step), cell, out, time.time(), until)
+        if why:
+            result.later[cell.name] = why
+            _say(f"later  {cell.name}: {why}", bar)
+        return why is not None
+
+    if until is not None:  # what would not end in time if it started now never will
         per_step = seconds_per_step(out)
-        for cell in list(todo):
-            if why := too_late(seconds_left(cell, out, per_step), cell, out, time.time(), until):
-                todo.remove(cell)
-                result.later[cell.name] = why
-                _say(f"later  {cell.name}: {why}")
+        todo = [cell for cell in todo if not leave_for_later(cell, per_step)]
         if not todo:
-            _say(
-                f"sweep: no run would end by {clock_text(until)}; {len(result.later)} left for later"
-            )
-            return result
+            return _summary(result, until, log)
+    if estimate := estimate_line(todo, out, None if address else local_cores(cpus)):
+        _say(f"sweep: {estimate}")
+    if until is not None and address is None:
+        _say(f"sweep: {plan_line(plan_until(todo, out, local_cores(cpus), until), until)}")
 
     started_here = not ray.is_initialized()
     if started_here:
@@ -821,30 +856,25 @@ def run_sweep(
         os.environ.setdefault("RAY_worker_niceness", "0")
         if address and cpus:
             raise ValueError("--cpus is for a local Ray; a cluster (--address) has its own cores")
-        init = {"address": address} if address else {"num_cpus": cpus or os.cpu_count() or 1}
+        init = {"address": address} if address else {"num_cpus": local_cores(cpus)}
         ray.init(**init, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
     remote = ray.remote(num_cpus=1, max_retries=0)(run_cell)
     # Without --until every run is handed to Ray at once, which queues them; with it, one per
     # free core, so that each is checked against the time left when it would really start.
+    # (A cluster's cores are counted once, here: all of them, other jobs' too.)
     slots = len(todo)
     if until is not None:
-        slots = (
-            int(ray.cluster_resources().get("CPU", 1)) if address else cpus or os.cpu_count() or 1
-        )
+        slots = int(ray.cluster_resources().get("CPU", 1)) if address else local_cores(cpus)
+        slots = max(slots, 1)  # a cluster whose workers have not joined yet: one at a time
     queue, pending = list(todo), {}
-    log = out / "sweep_log.jsonl"
     bar = _progress_bar(len(todo), progress)
 
     def start_more() -> None:
         per_step = seconds_per_step(out) if until is not None else {}
         while queue and len(pending) < slots:
             cell = queue.pop(0)
-            if until is not None and (
-                why := too_late(seconds_left(cell, out, per_step), cell, out, time.time(), until)
-            ):
-                result.later[cell.name] = why
+            if until is not None and leave_for_later(cell, per_step, bar):
                 bar.update(1) if bar else None
-                _say(f"later  {cell.name}: {why}", bar)
                 continue
             pending[remote.remote(cell, str(out))] = cell
 
@@ -880,6 +910,10 @@ def run_sweep(
             bar.close()
         if started_here:
             ray.shutdown()
+    return _summary(result, until, log)
+
+
+def _summary(result: SweepResult, until: float | None, log: Path) -> SweepResult:
     _say(
         f"sweep: {len(result.done)} finished now, {len(result.skipped)} before, {len(result.failed)} failed"
         + (
@@ -892,11 +926,21 @@ def run_sweep(
     return result
 
 
-def clock_text(when: float | None) -> str:
-    """``18:00``, or ``2026-12-21 18:00`` when that is not today."""
+def plan_line(plan: list[tuple[Cell, float | None, str | None]], until: float) -> str:
+    """``until 12:12: 4 of the 16 runs to go would start, 12 left for later``."""
+    later = sum(why is not None for _, _, why in plan)
+    return (
+        f"until {clock_text(until)}: {len(plan) - later} of the {len(plan)} runs to go would "
+        f"start, {later} left for later"
+    )
+
+
+def clock_text(when: float | None, now: float | None = None) -> str:
+    """``18:00``, or ``2026-12-21 18:00`` when that is not today (local time)."""
     if when is None:
         return ""
-    today = time.strftime("%Y-%m-%d") == time.strftime("%Y-%m-%d", time.localtime(when))
+    day = lambda t: time.strftime("%Y-%m-%d", time.localtime(t))  # noqa: E731
+    today = day(time.time() if now is None else now) == day(when)
     return time.strftime("%H:%M" if today else "%Y-%m-%d %H:%M", time.localtime(when))
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -442,7 +443,7 @@ def timed_run(
     wall time at its last evaluation, on this processor unless ``cpu`` says otherwise."""
     from snapshotrl.runs import cpu_model
 
-    folder.mkdir()
+    folder.mkdir(parents=True)
     config = {"algorithm": "td3", "env_id": env, "total_timesteps": total}
     (folder / "config.json").write_text(json.dumps({**config, "method": "baseline", "seed": 9}))
     versions = {"cpu": cpu or cpu_model()}
@@ -469,12 +470,9 @@ def test_a_sweep_says_how_long_its_runs_will_take_from_the_runs_done_here(tmp_pa
     run("e", 9000.0, resumed_on="another processor")  # partly elsewhere: left out too
     assert RunDir(tmp_path / "e").timing() == ("several", 9000.0, 1000)
     cells = grid({"env": ["Pendulum-v1", "Hopper-v4"], "method": "baseline", "seed": [1, 2]})
-    cells = [Cell(c.algo, {**c.settings, "total_timesteps": 3000}, None, tag=c.tag) for c in cells]
-    run(cells[0].name, 30.0, steps=1000, total=3000)  # killed at 1000 of 3000: 2000 to go
-    from snapshotrl.algos.config import config_type, record
-
-    config = record(config_type("td3")(**cells[0].settings), "td3")  # the cell's own run
-    (tmp_path / cells[0].name / "config.json").write_text(json.dumps(config))
+    settings = {"total_timesteps": 3000, "checkpoint_every": 500}
+    cells = [Cell(c.algo, {**c.settings, **settings}, None, tag=c.tag) for c in cells]
+    killed_run(tmp_path, cells[0], at=1000)  # killed at 1000 of 3000: 2000 to go
     times, runs, missing = time_estimate(cells, tmp_path)
     assert times == pytest.approx([2000 * 0.3, 3000 * 0.3]) and runs == 3
     assert missing == ["td3 Hopper-v4"]
@@ -490,7 +488,21 @@ def test_a_sweep_says_how_long_its_runs_will_take_from_the_runs_done_here(tmp_pa
     assert time_estimate(cells, tmp_path)[1] == 2  # a run it cannot read is left out
 
 
-def test_until_reads_a_duration_a_clock_time_or_a_date():
+def killed_run(out, cell, at, checkpoint=True):
+    """The cell's own run, killed after its evaluation at step ``at`` (0.1 s a step so far),
+    with its checkpoint file unless not."""
+    from snapshotrl.algos.config import config_type, record
+
+    folder = out / cell.name
+    timed_run(folder, 0.1 * at, steps=at, total=cell.settings["total_timesteps"])
+    config = record(config_type(cell.algo)(**cell.settings), cell.algo)
+    (folder / "config.json").write_text(json.dumps(config))
+    if checkpoint:
+        (folder / "checkpoint.pt").write_bytes(b"")
+    assert status(cell, out) == "started"
+
+
+def test_until_reads_a_duration_a_clock_time_or_a_date(capsys):
     from datetime import datetime
 
     from snapshotrl.sweep import parse_until
@@ -504,15 +516,19 @@ def test_until_reads_a_duration_a_clock_time_or_a_date():
     for bad in ("soon", "+", "+3", "25:00", "12:75", "3h"):
         with pytest.raises(ValueError, match="give \\+3h, \\+90m"):
             parse_until(bad, start)
+    for past in ("2026-12-20 09:00", "2026-12-20", "+0m"):
+        with pytest.raises(ValueError, match="already past"):
+            parse_until(past, start)
     with pytest.raises(SystemExit):  # the command line says it in one line, before anything runs
         main(["sweep", "--env", "Pendulum-v1", "--until", "soon", "--dry-run"])
+    assert "argument --until: give +3h, +90m" in capsys.readouterr().err
 
 
-def until_cells(tmp_path, seeds=(1, 2, 3, 4), env="Pendulum-v1"):
+def until_cells(tmp_path, seeds=(1, 2, 3, 4), **settings):
     """Cells of 1000 steps whose estimate, from one finished run of 500 s, is 500 s each."""
     timed_run(tmp_path / "finished", 500.0)
-    spec = {"env": env, "method": "baseline", "seed": list(seeds), "total_timesteps": 1000}
-    return grid(spec)
+    spec = {"env": "Pendulum-v1", "method": "baseline", "seed": list(seeds)}
+    return grid({**spec, "total_timesteps": 1000, **settings})
 
 
 def test_until_starts_a_run_only_where_it_would_end_in_time(tmp_path):
@@ -520,7 +536,7 @@ def test_until_starts_a_run_only_where_it_would_end_in_time(tmp_path):
 
     cells = until_cells(tmp_path) + grid({"env": "Hopper-v4", "method": "baseline", "seed": 1})
     now = 1_000_000.0
-    # Two at a time, 1200 s: two start now, the next two at 500 s would end at 500 + 1.1 * 500.
+    # Two at a time, 1100 s: two start now, the next two at 500 s would end at 500 + 1.1 * 500.
     plan = plan_until(cells, tmp_path, slots=2, until=now + 1100, now=now)
     assert [start for _, start, _ in plan[:4]] == [now, now, now + 500, now + 500]
     assert [why for _, _, why in plan[:4]] == [None] * 4
@@ -528,31 +544,40 @@ def test_until_starts_a_run_only_where_it_would_end_in_time(tmp_path):
     # 1000 s: the last two would end at 500 + 550 = 1050: left for later, and say by how much.
     plan = plan_until(cells[:4], tmp_path, slots=2, until=now + 1000, now=now)
     assert [start is not None for _, start, _ in plan] == [True, True, False, False]
-    assert plan[2][2].startswith("about 8 min, 8 min left before")
-    # A killed run resumes from its last evaluation: only its steps to go count.
-    timed_run(tmp_path / cells[3].name, 100.0, steps=900, total=1000)
+    assert plan[2][2].startswith("needs about 9 min (its estimate + 10%), 8 min left before")
+    # A killed run goes on from its checkpoint (at a multiple of checkpoint_every, here 300):
+    # only its steps from there count. Without a checkpoint it starts again from step 0.
+    cells = until_cells(tmp_path / "killed", seeds=(1, 2), checkpoint_every=300)
+    killed_run(tmp_path / "killed", cells[1], at=950)  # checkpoint at 900: 100 steps to go
     until = now + 500 + 100 * 0.5 * UNTIL_MARGIN  # 500 s, then 50 s with its margin
-    plan = plan_until(cells[2:4], tmp_path, slots=1, until=until, now=now)
+    plan = plan_until(cells, tmp_path / "killed", slots=1, until=until, now=now)
     assert [start for _, start, _ in plan] == [now, now + 500]
-    plan = plan_until(cells[2:4], tmp_path, slots=1, until=until - 1, now=now)
-    assert plan[1][2].startswith("about 1 min, ")
+    plan = plan_until(cells, tmp_path / "killed", slots=1, until=until - 1, now=now)
+    assert plan[1][2].startswith("needs about 1 min (its estimate + 10%), ")
+    (tmp_path / "killed" / cells[1].name / "checkpoint.pt").unlink()
+    plan = plan_until(cells, tmp_path / "killed", slots=2, until=now + 500 * UNTIL_MARGIN, now=now)
+    assert [why for _, _, why in plan] == [None, None]  # both whole runs now, side by side
 
 
 class FakeRay:
-    """Ray's calls as run_sweep makes them, each run taking 500 s of a fake clock: which runs
-    are started, and when."""
+    """Ray's calls as run_sweep makes them, with a fake clock: each run takes 500 s from the
+    moment it is handed over, and ``wait`` returns the first to end. Records which runs were
+    started, and when."""
 
-    def __init__(self, clock):
-        self.clock, self.started = clock, []
+    def __init__(self, clock, cluster_cpus=0):
+        self.clock, self.started, self.ends, self.cluster_cpus = clock, [], {}, cluster_cpus
 
     def is_initialized(self):
         return False
 
     def init(self, **kwargs):
-        self.cpus = kwargs["num_cpus"]
+        self.kwargs = kwargs
 
     def shutdown(self):
         pass
+
+    def cluster_resources(self):
+        return {"CPU": self.cluster_cpus}
 
     def remote(self, **kwargs):
         ray = self
@@ -563,42 +588,104 @@ class FakeRay:
 
             def remote(self, cell, out):
                 ray.started.append((cell.name, ray.clock[0]))
+                ray.ends[cell.name] = ray.clock[0] + 500.0
                 return cell.name
 
         return Remote
 
     def wait(self, refs, num_returns, timeout):
-        self.clock[0] += 500.0  # the oldest run under way ends
-        return refs[:1], refs[1:]
+        first = min(refs, key=self.ends.get)
+        self.clock[0] = max(self.clock[0], self.ends[first])
+        return [first], [r for r in refs if r != first]
 
     def get(self, ref):
         return {"name": ref, "status": "done", "seconds": 500.0}
 
 
-def test_a_sweep_until_a_time_starts_runs_as_cores_free_and_leaves_the_rest(
-    tmp_path, monkeypatch, capsys
-):
+def fake_sweep(tmp_path, monkeypatch, cluster_cpus=0):
     import sys
 
     from snapshotrl import sweep
 
     clock = [1_000_000.0]
-    fake = FakeRay(clock)
+    fake = FakeRay(clock, cluster_cpus)
     monkeypatch.setitem(sys.modules, "ray", fake)
     monkeypatch.setattr(sweep.time, "time", lambda: clock[0])  # time.time, until the test ends
     monkeypatch.setattr(sweep, "preflight", lambda cell, checked=None: None)
-    cells = until_cells(tmp_path, seeds=(1, 2, 3, 4, 5))
-    result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False, until=clock[0] + 1600)
-    # Two now; as each ends (500 s apart in the fake), the next, while 1.1 x 500 s still fits.
-    assert [t - 1_000_000.0 for _, t in fake.started] == [0.0, 0.0, 500.0, 1000.0]
+    return sweep, fake, clock
+
+
+def test_a_sweep_until_a_time_starts_runs_as_cores_free_and_leaves_the_rest(
+    tmp_path, monkeypatch, capsys
+):
+    sweep, fake, clock = fake_sweep(tmp_path, monkeypatch)
+    start = clock[0]
+    cells = until_cells(tmp_path, seeds=(1, 2, 3, 4, 5, 6))
+    until = start + 1500
+    result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False, until=until)
+    # Two now; as they end, two more; then 1000 + 1.1 x 500 s no longer fits in 1500.
+    assert [t - start for _, t in fake.started] == [0.0, 0.0, 500.0, 500.0]
     assert [name for name, _ in fake.started] == [c.name for c in cells[:4]]
-    assert result.done == [c.name for c in cells[:4]] and list(result.later) == [cells[4].name]
+    assert result.done == [c.name for c in cells[:4]]
+    assert list(result.later) == [c.name for c in cells[4:]]
     assert not result.failed and result.ok  # left for later is not a failure
     printed = capsys.readouterr().out
-    assert f"later  {cells[4].name}: about 8 min, " in printed and "1 left for later" in printed
+    assert f"later  {cells[4].name}: needs about 9 min" in printed
+    assert "until" in printed and "4 of the 6 runs to go would start, 2 left for later" in printed
+    assert "2 left for later (not done by" in printed
+    # The dry run's plan is what the sweep did.
+    plan = sweep.plan_until(cells, tmp_path / "nothing-done", 2, until, now=start)
+    assert all(why for _, _, why in plan)  # (in another out there is nothing to go by)
+    for name in [c.name for c in cells]:
+        shutil.rmtree(tmp_path / name, ignore_errors=True)
+    plan = sweep.plan_until(cells, tmp_path, 2, until, now=start)
+    assert [(c.name, t) for c, t, why in plan if not why] == fake.started
+
     # Nothing would end in time: Ray is not even started.
     fake.started.clear()
     monkeypatch.setattr(fake, "init", lambda **kwargs: pytest.fail("Ray started"))
     result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False, until=clock[0] + 60)
-    assert not fake.started and len(result.later) == 5
-    assert "no run would end by" in capsys.readouterr().out
+    assert not fake.started and len(result.later) == 6 and not result.done
+    assert "6 left for later" in capsys.readouterr().out
+
+
+def test_without_until_every_run_is_handed_to_ray_at_once(tmp_path, monkeypatch):
+    sweep, fake, clock = fake_sweep(tmp_path, monkeypatch)
+    cells = until_cells(tmp_path, seeds=(1, 2, 3, 4, 5))
+    result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False)
+    assert [t for _, t in fake.started] == [1_000_000.0] * 5  # Ray queues them on its cores
+    assert len(result.done) == 5 and not result.later and fake.kwargs["num_cpus"] == 2
+
+
+def test_until_on_a_cluster_starts_one_run_per_cluster_core(tmp_path, monkeypatch):
+    sweep, fake, clock = fake_sweep(tmp_path, monkeypatch, cluster_cpus=3)
+    cells = until_cells(tmp_path, seeds=(1, 2, 3, 4))
+    sweep.run_sweep(cells, tmp_path, address="auto", progress=False, until=clock[0] + 1100)
+    assert [t - 1_000_000.0 for _, t in fake.started] == [0.0, 0.0, 0.0, 500.0]
+    # A cluster with no cores yet (its workers still joining): one at a time, not none.
+    sweep, fake, clock = fake_sweep(tmp_path / "b", monkeypatch, cluster_cpus=0)
+    (tmp_path / "b").mkdir()
+    cells = until_cells(tmp_path / "b", seeds=(1, 2))
+    result = sweep.run_sweep(
+        cells, tmp_path / "b", address="auto", progress=False, until=clock[0] + 1100
+    )
+    assert [t - 1_000_000.0 for _, t in fake.started] == [0.0, 500.0] and len(result.done) == 2
+
+
+def test_the_dry_run_shows_what_until_would_start(tmp_path, capsys):
+    until_cells(tmp_path)  # the finished run to go by: 500 s for 1000 steps
+    argv = ["sweep", "--env", "Pendulum-v1", "--method", "baseline", "--seed", "1", "2", "3"]
+    argv += ["--total-timesteps", "1000", "--out", str(tmp_path), "--cpus", "2", "--dry-run"]
+    assert main(argv + ["--until", "+17m"]) == 0  # 1020 s: the third would end at 1050
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split("  (")[1].split(" ")[0] for line in lines[:3]] == [
+        "starts",
+        "starts",
+        "left",
+    ]
+    assert "needs about 9 min (its estimate + 10%)" in lines[2]
+    assert lines[-1].startswith("until ") and lines[-1].endswith(
+        "2 of the 3 runs to go would start, 1 left for later"
+    )
+    assert main(argv + ["--until", "+18m"]) == 0
+    assert "3 of the 3 runs to go would start, 0 left" in capsys.readouterr().out

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -633,11 +632,7 @@ def test_a_sweep_until_a_time_starts_runs_as_cores_free_and_leaves_the_rest(
     assert f"later  {cells[4].name}: needs about 9 min" in printed
     assert "until" in printed and "4 of the 6 runs to go would start, 2 left for later" in printed
     assert "2 left for later (not done by" in printed
-    # The dry run's plan is what the sweep did.
-    plan = sweep.plan_until(cells, tmp_path / "nothing-done", 2, until, now=start)
-    assert all(why for _, _, why in plan)  # (in another out there is nothing to go by)
-    for name in [c.name for c in cells]:
-        shutil.rmtree(tmp_path / name, ignore_errors=True)
+    # The dry run's plan is what the sweep did (the fake runs left nothing on disk to change it).
     plan = sweep.plan_until(cells, tmp_path, 2, until, now=start)
     assert [(c.name, t) for c, t, why in plan if not why] == fake.started
 

@@ -451,9 +451,14 @@ def test_every_shipped_card_says_what_its_values_are():
 def test_train_says_when_builtin_falls_back_to_another_algorithms_teacher(
     tmp_path, capsys, monkeypatch
 ):
-    from snapshotrl import experiment
+    from snapshotrl import builtin, experiment
     from snapshotrl.cli import main
 
+    folder = tmp_path / "builtin_teachers"  # Hopper-v4 with its TD3 teacher alone, whatever ships
+    folder.mkdir()
+    for name in ("Hopper-v4-td3.pt", "Hopper-v4-td3.json"):
+        shutil.copy(builtin._folder() / name, folder / name)
+    monkeypatch.setattr(builtin, "_folder", lambda: folder)
     real_collect = experiment.collect  # one teacher episode is enough to see which teacher
     monkeypatch.setattr(
         experiment, "collect", lambda *a, **kw: real_collect(*a, **{**kw, "episodes": 1})

@@ -784,7 +784,7 @@ def run_sweep(
     ``until`` (seconds since the epoch, :func:`parse_until`): a time to be done by, as a job
     with a wall-clock limit has. Runs are then started one per free core, in order, each only
     if its estimate (:func:`seconds_left`, with :data:`UNTIL_MARGIN`) says it ends by then; the
-    others are left for a later sweep (``SweepResult.later``), which finds them as new.
+    others are left for a later sweep (``SweepResult.later``), which finds them still to run.
     """
     try:
         import ray

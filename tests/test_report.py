@@ -709,3 +709,40 @@ def test_a_folder_of_links_to_runs_is_a_folder_of_runs(tmp_path):
     runs = report.find_runs([links])
     assert sorted(r.seed for r in runs) == [1, 2]
     assert all(r.path.parent == links for r in runs)
+
+
+def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_the_end(tmp_path):
+    """s3rl dips by the phase's end (50k) and ends higher than the baseline; s3rl+mix keeps the
+    baseline's score at 50k and ends between the two. Its row says so per env and over both."""
+    root = tmp_path / "runs"
+    rising = 0.6 * np.minimum(STEPS / 150_000, 1)
+    for seed, noise in enumerate((0.0, 0.01, -0.01), 1):
+        for env, lift in (("Hopper-v4", 0.0), ("Walker2d-v4", 0.1)):
+            write_run(root, env, "baseline", seed, rising + lift + noise)
+            dip = np.where(STEPS <= 50_000, 0.0, 0.9 * np.minimum((STEPS - 50_000) / 100_000, 1))
+            write_run(root, env, "s3rl", seed, dip + lift + noise)
+            mixed = np.where(STEPS <= 50_000, rising, 0.8 * np.minimum(STEPS / 150_000, 1))
+            write_run(root, env, "s3rl+mix", seed, mixed + lift + noise, config={"mix_from": 0.0})
+    refs = tmp_path / "refs.json"
+    refs.write_text(json.dumps(REFERENCES))
+    out = tmp_path / "report"
+    argv = ["report", str(root), "--out", str(out), "--reps", "200", "--references", str(refs)]
+    assert main([*argv, "--no-paper"]) == 0
+    text = (out / "report.md").read_text()
+    table = text[text.index("### Mixed starts against their two targets") :].splitlines()
+    rows = {x.split(" | ")[1]: x for x in table if x.startswith("| s3rl+mix |")}
+    assert set(rows) == {"Hopper-v4", "Walker2d-v4", "mean of 2 envs"}
+    at_end = report.score_at(STEPS, rising, 50_000)  # the same for both: no dip
+    for where, lift in (("Hopper-v4", 0.0), ("Walker2d-v4", 0.1), ("mean of 2 envs", 0.05)):
+        cells = rows[where].split(" | ")
+        assert cells[2:5] == ["50,000", f"{at_end + lift:.2f}", f"{at_end + lift:.2f}"]
+        assert cells[5].startswith("+0.00 [") and "not clearly different" in cells[5]
+        assert cells[6] == "3 vs 3"
+        # final: 0.8 against s3rl's 0.9, lower by 0.10 with the same noise on both sides
+        assert cells[7:9] == [f"{0.8 + lift:.2f}", f"{0.9 + lift:.2f}"]
+        assert cells[9].startswith("-0.10 [") and "**lower**" in cells[9]
+    # a report without s3rl+mix runs has no such section
+    for run in root.glob("*s3rl+mix*"):
+        shutil.rmtree(run)
+    assert main([*argv, "--no-paper"]) == 0
+    assert "### Mixed starts" not in (out / "report.md").read_text()

@@ -100,7 +100,8 @@ def plot_env_curves(
                 continue
             matrix = scores.raw[variant][env]
             mean, low, high = mean_ci(_smoothed(matrix))
-            ax.plot(k, mean, color=colors[variant], label=f"{variant} ({len(matrix)} seeds)")
+            seeds = f"{len(matrix)} seed" + ("" if len(matrix) == 1 else "s")
+            ax.plot(k, mean, color=colors[variant], label=f"{variant} ({seeds})")
             ax.fill_between(k, low, high, color=colors[variant], alpha=0.2, linewidth=0)
         ref = references[env]
         ax.axhline(ref["teacher"], color="k", linestyle=":", linewidth=1, label="teacher")

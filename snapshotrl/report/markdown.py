@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import time
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -237,6 +237,7 @@ def algo_section(
         _against_baseline_table(comparisons, baseline)
         + _observations(scores, comparisons, baseline, reps)
         + _phase_end_table(scores, comparisons, baseline)
+        + _mixed_starts_table(scores, baseline)
     )
     shown = aggregate_variants(scores, baseline)[0]
     if len(shown) > 1 and paper and scores.algo in paper_curves():
@@ -555,6 +556,66 @@ def _phase_end_table(
         "",
         f"| variant | env | phase ends | score | {baseline} | difference | runs |",
         "|---|---|---|---|---|---|---|",
+        *rows,
+        "",
+    ]
+
+
+MIXED, MIXED_AGAINST = "s3rl+mix", "s3rl"  # mixed starts, and the method they change
+
+
+def _per_run(
+    scores: Scores, variant: str, envs: Sequence[str], measure: Callable[[np.ndarray], float]
+) -> np.ndarray:
+    """``measure`` of each run of ``variant``, averaged over ``envs`` (as many runs per env as
+    the env with the fewest, as in the aggregates)."""
+    curves = scores.matrix(variant, envs)
+    return np.array([np.mean([measure(curve) for curve in run]) for run in curves])
+
+
+def _mixed_starts_table(scores: Scores, baseline: str) -> list[str]:
+    """Each s3rl+mix variant against the two things mixing plain starts into the phase is for:
+    no dip where the phase ends (at least the baseline's score there) and at the end at least
+    s3rl's final score; per env, and over the envs all three have runs on."""
+    mixed = [v for v in scores.ordered() if scores.variants[v].method == MIXED]
+    reference = scores.untagged([MIXED_AGAINST])
+    if not mixed or not reference:
+        return []
+    reference, rows = reference[0], []
+    for variant in mixed:
+        envs = scores.envs(variant, baseline, reference)
+        phase = scores.phase_steps(variant)
+        if not phase or phase >= scores.steps[-1]:
+            continue
+        for group in [[env] for env in envs] + ([envs] if len(envs) > 1 else []):
+            cells = []
+            for other, measure in (
+                (baseline, lambda c: score_at(scores.steps, c, phase)),
+                (reference, lambda c: final_score(scores.steps, c)),
+            ):
+                x, y = (_per_run(scores, v, group, measure) for v in (variant, other))
+                difference = ": ".join(_difference_text(_difference(x, y), min(len(x), len(y))))
+                cells.append(
+                    f"{x.mean():.2f} | {y.mean():.2f} | {difference} | {len(x)} vs {len(y)}"
+                )
+            where = group[0] if len(group) == 1 else f"mean of {len(group)} envs"
+            rows.append(f"| {variant} | {where} | {phase:,} | {' | '.join(cells)} |")
+    if not rows:
+        return []
+    return [
+        "### Mixed starts against their two targets",
+        "",
+        f"Plain starts are mixed into the snapshot phase (`{MIXED}`) to remove the dip that the "
+        f"phase's snapshot starts cost by its end without losing what they bring at the end. So each "
+        f"variant is held to two numbers: its normalised score where its phase ends against "
+        f"{baseline}'s (as in the table above), and its final score against {reference}'s. "
+        f'Differences with a 95% Welch t interval over runs. A "mean of N envs" row averages each '
+        f"run's score over the envs first (runs matched by their order, as many per env as the env "
+        f"with the fewest).",
+        "",
+        f"| variant | env | phase ends | by then | {baseline} | difference | runs | final | "
+        f"{reference} | difference | runs |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
         "",
     ]

@@ -96,7 +96,10 @@ def test_sweep_files_are_toml(tmp_path):
 
 REPO = Path(__file__).resolve().parents[1]
 # sweep file -> envs whose teacher is still to ship
-NO_TEACHER_YET: dict[str, set[str]] = {"sac.toml": {"Walker2d-v4", "HalfCheetah-v4"}}
+NO_TEACHER_YET: dict[str, set[str]] = {
+    "sac.toml": {"Walker2d-v4", "HalfCheetah-v4"},
+    "more_envs.toml": {"Ant-v4", "Swimmer-v4", "Humanoid-v4"},
+}
 
 
 @pytest.mark.parametrize("name", sorted(p.name for p in (REPO / "sweeps").glob("*.toml")))

@@ -558,3 +558,24 @@ def test_a_card_says_when_its_model_was_a_students(tmp_path):
     # settings off their defaults say how it was trained, named as the report names variants
     run.config.write_text(json.dumps({"algorithm": "ppo", "method": "baseline", "gamma": 0.9999}))
     assert run.trained_as() == "baseline [gamma0.9999]"
+
+
+def test_every_teacher_card_in_results_has_its_model_committed():
+    """A card under results/teachers/ describes a model beside it (same name, .pt): the model
+    must be there and not ignored by git, or a fresh clone has the card and not the model."""
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    cards = [
+        path
+        for path in (root / "results" / "teachers").rglob("*.json")
+        if {"env_id", "algorithm", "values"} <= set(json.loads(path.read_text()))
+    ]
+    assert cards
+    for card in cards:
+        model = card.with_suffix(".pt")
+        assert model.is_file(), f"{card.relative_to(root)} has no model beside it"
+        if shutil.which("git") and (root / ".git").exists():
+            ignored = subprocess.run(["git", "check-ignore", "-q", str(model)], cwd=root)
+            assert ignored.returncode == 1, f"git ignores {model.relative_to(root)}"

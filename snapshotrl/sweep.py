@@ -469,12 +469,16 @@ def status(cell: Cell, out: str | os.PathLike) -> str:
     return "started"
 
 
-def seconds_per_step(out: str | os.PathLike) -> dict[tuple[str, str], list[float]]:
-    """``(algorithm, env id)`` -> the seconds a step of each finished run in ``out`` made on
-    this processor (runs it cannot read, or resumed on another processor, left out)."""
-    here = cpu_model()
-    per_step: dict[tuple[str, str], list[float]] = {}
+def _finished_here(
+    out: str | os.PathLike, exclude: Iterable[str] = ()
+) -> Iterable[tuple[tuple[str, str], RunDir, tuple[str, float, int]]]:
+    """``((algorithm, env id), run, timing)`` of each finished run in ``out`` made on this
+    processor, but those named in ``exclude`` (runs it cannot read, or resumed on another
+    processor, left out): the history that estimates go by."""
+    here, exclude = cpu_model(), set(exclude)
     for config_path in Path(out).glob(f"*/{CONFIG}"):
+        if config_path.parent.name in exclude:
+            continue
         run = RunDir(config_path.parent)
         try:  # only an estimate: a run it cannot read is one it does without
             config, timing = run.read_config() or {}, run.timing()
@@ -482,9 +486,69 @@ def seconds_per_step(out: str | os.PathLike) -> dict[tuple[str, str], list[float
             continue
         if timing is None or timing[0] != here or "algorithm" not in config:
             continue
-        _, seconds, steps = timing
-        per_step.setdefault((config["algorithm"], config.get("env_id")), []).append(seconds / steps)
+        yield (config["algorithm"], config.get("env_id")), run, timing
+
+
+def seconds_per_step(
+    out: str | os.PathLike, exclude: Iterable[str] = ()
+) -> dict[tuple[str, str], list[float]]:
+    """``(algorithm, env id)`` -> the seconds a step of each finished run in ``out`` made on
+    this processor (:func:`_finished_here`)."""
+    per_step: dict[tuple[str, str], list[float]] = {}
+    for key, _, (_, seconds, steps) in _finished_here(out, exclude):
+        per_step.setdefault(key, []).append(seconds / steps)
     return per_step
+
+
+# A run tells how fast this machine goes today once it is this far through its steps (past its
+# start-up and, for TD3 and SAC, most of the cheap random steps at the start).
+PACE_AFTER = 0.2
+
+
+def _wall_times(run: RunDir) -> list[tuple[int, float]]:
+    """``(step, wall seconds)`` at each of the run's evaluations."""
+    rows = run.read_evaluations()
+    return [(int(r["step"]), float(r["wall_time"])) for r in rows if r.get("wall_time")]
+
+
+def _wall_time_at(times: list[tuple[int, float]], step: int) -> float | None:
+    """The wall time a run had at ``step``, between the evaluations around it; None past its end."""
+    for (s0, t0), (s1, t1) in zip(times, times[1:]):
+        if s0 <= step <= s1:
+            return t1 if s1 == s0 else t0 + (t1 - t0) * (step - s0) / (s1 - s0)
+    return None
+
+
+def pace(out: str | os.PathLike, names: Iterable[str]) -> tuple[float, str] | None:
+    """How much slower than its history this machine runs now, read off the runs ``names``
+    (a sweep's own, under way or finished in it): for each at least :data:`PACE_AFTER` of the
+    way through, its wall time to its last evaluation over the median wall time to the same step
+    of the other finished runs of its algorithm and env on this processor. Returns the largest
+    such ratio and the run it comes from, None where no run tells. A shared host can run at half
+    the speed it ran at yesterday: a run started on yesterday's estimate is then cut off."""
+    names = list(names)
+    history: dict[tuple[str, str], list[list[tuple[int, float]]]] = {}
+    for key, run, _ in _finished_here(out, exclude=names):
+        with contextlib.suppress(ValueError, KeyError, OSError):
+            history.setdefault(key, []).append(_wall_times(run))
+    slowest = None
+    for name in names:
+        run = RunDir(Path(out) / name)
+        try:
+            config, times = run.read_config() or {}, _wall_times(run)
+        except (ValueError, KeyError, OSError):
+            continue
+        key, total = (config.get("algorithm"), config.get("env_id")), config.get("total_timesteps")
+        if not times or key not in history or not total or times[-1][0] < PACE_AFTER * total:
+            continue
+        step, seconds = times[-1]
+        before = [t for h in history[key] if (t := _wall_time_at(h, step))]
+        if not before or seconds <= 0:
+            continue
+        ratio = seconds / statistics.median(before)
+        if slowest is None or ratio > slowest[0]:
+            slowest = (ratio, name)
+    return slowest
 
 
 def seconds_left(
@@ -589,20 +653,27 @@ def _read_time(text: str, now: float) -> float | None:
 
 
 def too_late(
-    seconds: float | None, cell: Cell, out: str | os.PathLike, start: float, until: float
+    seconds: float | None,
+    cell: Cell,
+    out: str | os.PathLike,
+    start: float,
+    until: float,
+    slower: float = 1.0,
 ) -> str | None:
     """Why the cell's run, started at ``start`` and taking ``seconds`` (:func:`seconds_left`;
-    None: unknown), would not end by ``until``, :data:`UNTIL_MARGIN` included; None if it
-    would. The one rule of ``--until``, for the sweep and its dry run alike."""
+    None: unknown) times ``slower`` (today's :func:`pace`, at least 1), would not end by
+    ``until``, :data:`UNTIL_MARGIN` included; None if it would. The one rule of ``--until``, for
+    the sweep and its dry run alike."""
     if seconds is None:
         return (
             f"no finished {cell.algo} {cell.settings['env_id']} run on this processor in {out} "
             "to estimate its time from (run one without --until)"
         )
-    if start + UNTIL_MARGIN * seconds > until:
+    if start + UNTIL_MARGIN * seconds * slower > until:
+        at = f" at today's pace, {slower:.2f}x the history's" if slower > 1 else ""
         return (
-            f"needs about {_duration(UNTIL_MARGIN * seconds)} (its estimate + "
-            f"{UNTIL_MARGIN - 1:.0%}), {_duration(max(until - start, 0))} left before "
+            f"needs about {_duration(UNTIL_MARGIN * seconds * slower)} (its estimate + "
+            f"{UNTIL_MARGIN - 1:.0%}{at}), {_duration(max(until - start, 0))} left before "
             + clock_text(until)
         )
     return None
@@ -829,9 +900,10 @@ def run_sweep(
         return result
     log = out / "sweep_log.jsonl"
 
-    def leave_for_later(cell: Cell, per_step: dict, bar: Any = None) -> bool:
+    def leave_for_later(cell: Cell, per_step: dict, bar: Any = None, slower: float = 1.0) -> bool:
         """--until: leave the cell for a later sweep if it would not end in time from now."""
-        why = too_late(seconds_left(cell, out, per_step), cell, out, time.time(), until)
+        seconds = seconds_left(cell, out, per_step)
+        why = too_late(seconds, cell, out, time.time(), until, slower)
         if why:
             result.later[cell.name] = why
             _say(f"later  {cell.name}: {why}", bar)
@@ -869,11 +941,25 @@ def run_sweep(
     queue, pending = list(todo), {}
     bar = _progress_bar(len(todo), progress)
 
+    told = [1.0]  # the pace last said
+
     def start_more() -> None:
-        per_step = seconds_per_step(out) if until is not None else {}
+        per_step, slower = {}, 1.0
+        if until is not None:  # the history, and how much slower than it the sweep's runs go
+            ours = [c.name for c in pending.values()] + result.done
+            per_step = seconds_per_step(out, exclude=ours)
+            if (found := pace(out, ours)) and found[0] > 1:
+                slower = found[0]
+                if abs(slower / told[0] - 1) > 0.05:
+                    told[0] = slower
+                    _say(
+                        f"sweep: this sweep's runs go {slower:.2f}x as slow as the finished runs "
+                        f"here ({found[1]}): estimates are scaled by it",
+                        bar,
+                    )
         while queue and len(pending) < slots:
             cell = queue.pop(0)
-            if until is not None and leave_for_later(cell, per_step, bar):
+            if until is not None and leave_for_later(cell, per_step, bar, slower):
                 bar.update(1) if bar else None
                 continue
             pending[remote.remote(cell, str(out))] = cell

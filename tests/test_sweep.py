@@ -671,6 +671,66 @@ def test_until_on_a_cluster_starts_one_run_per_cluster_core(tmp_path, monkeypatc
     assert [t - 1_000_000.0 for _, t in fake.started] == [0.0, 500.0] and len(result.done) == 2
 
 
+def test_the_pace_of_a_sweeps_own_runs_against_the_finished_runs_here(tmp_path):
+    from snapshotrl.sweep import pace
+
+    timed_run(tmp_path / "history", 500.0)  # 1000 steps in 500 s: 250 s by step 500
+    timed_run(tmp_path / "under_way", 500.0, steps=500)  # by step 500 in 500 s: twice as slow
+    timed_run(tmp_path / "just_started", 100.0, steps=100)  # 10% through: says nothing yet
+    timed_run(tmp_path / "other_env", 5000.0, steps=500, env="Hopper-v4")  # no history to go by
+    assert pace(tmp_path, ["under_way"]) == (2.0, "under_way")
+    assert pace(tmp_path, ["just_started", "other_env"]) is None
+    assert pace(tmp_path, []) is None
+    # A finished run of the sweep's own is held to the others, not to itself.
+    timed_run(tmp_path / "done_now", 750.0)
+    assert pace(tmp_path, ["done_now", "just_started"]) == (1.5, "done_now")
+    assert pace(tmp_path, ["done_now", "under_way"]) == (2.0, "under_way")
+    # Runs of yesterday on another processor are no history for this one.
+    timed_run(tmp_path / "elsewhere", 50.0, cpu="another CPU")
+    assert pace(tmp_path, ["done_now", "under_way"]) == (2.0, "under_way")
+    # Once finished, a run is history for the next sweep: 375 s by step 500, the median 312.5.
+    assert pace(tmp_path, ["under_way"]) == (1.6, "under_way")
+
+
+def test_a_sweep_until_a_time_goes_by_its_own_runs_when_the_machine_is_slower_today(
+    tmp_path, monkeypatch, capsys
+):
+    """The history says 500 s a run, but today's runs take 1000 s. Once two have finished, the
+    sweep scales its estimates by 2 and starts no run that would be cut off."""
+    sweep, fake, clock = fake_sweep(tmp_path, monkeypatch)
+    cells = until_cells(tmp_path, seeds=(1, 2, 3, 4))
+    start, get = clock[0], fake.get
+    fake.remote = lambda **kwargs: slow_remote(fake, tmp_path)
+
+    def finish(ref):  # the run's files as a finished run of 1000 s leaves them
+        timed_run(tmp_path / ref, 1000.0)
+        return {**get(ref), "seconds": 1000.0}
+
+    fake.get = finish
+    result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False, until=start + 2000)
+    # At 1000 s the history's 1.1 x 500 s would fit in the 1000 s left; 1.1 x 1000 s does not.
+    assert [t - start for _, t in fake.started] == [0.0, 0.0]
+    assert list(result.later) == [c.name for c in cells[2:]] and result.ok
+    printed = capsys.readouterr().out
+    assert "this sweep's runs go 2.00x as slow as the finished runs here" in printed
+    assert "needs about 18 min (its estimate + 10% at today's pace, 2.00x the history's)" in printed
+
+
+def slow_remote(fake, out):
+    """FakeRay's remote, with runs of 1000 s instead of 500."""
+
+    class Remote:
+        def __init__(self, function):
+            pass
+
+        def remote(self, cell, out):
+            fake.started.append((cell.name, fake.clock[0]))
+            fake.ends[cell.name] = fake.clock[0] + 1000.0
+            return cell.name
+
+    return Remote
+
+
 def test_the_dry_run_shows_what_until_would_start(tmp_path, capsys):
     until_cells(tmp_path)  # the finished run to go by: 500 s for 1000 steps
     argv = ["sweep", "--env", "Pendulum-v1", "--method", "baseline", "--seed", "1", "2", "3"]

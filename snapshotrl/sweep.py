@@ -29,7 +29,7 @@ import statistics
 import sys
 import time
 import traceback
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -471,7 +471,7 @@ def status(cell: Cell, out: str | os.PathLike) -> str:
 
 def _finished_here(
     out: str | os.PathLike, exclude: Iterable[str] = ()
-) -> Iterable[tuple[tuple[str, str], RunDir, tuple[str, float, int]]]:
+) -> Iterator[tuple[tuple[str, str], RunDir, tuple[str, float, int]]]:
     """``((algorithm, env id), run, timing)`` of each finished run in ``out`` made on this
     processor, but those named in ``exclude`` (runs it cannot read, or resumed on another
     processor, left out): the history that estimates go by."""

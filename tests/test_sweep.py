@@ -563,12 +563,13 @@ def test_until_starts_a_run_only_where_it_would_end_in_time(tmp_path):
 
 
 class FakeRay:
-    """Ray's calls as run_sweep makes them, with a fake clock: each run takes 500 s from the
-    moment it is handed over, and ``wait`` returns the first to end. Records which runs were
+    """Ray's calls as run_sweep makes them, with a fake clock: each run takes 500 s (``seconds``)
+    from the moment it is handed over, and ``wait`` returns the first to end. Records which runs were
     started, and when."""
 
     def __init__(self, clock, cluster_cpus=0):
         self.clock, self.started, self.ends, self.cluster_cpus = clock, [], {}, cluster_cpus
+        self.seconds = 500.0  # how long each run takes
 
     def is_initialized(self):
         return False
@@ -591,7 +592,7 @@ class FakeRay:
 
             def remote(self, cell, out):
                 ray.started.append((cell.name, ray.clock[0]))
-                ray.ends[cell.name] = ray.clock[0] + 500.0
+                ray.ends[cell.name] = ray.clock[0] + ray.seconds
                 return cell.name
 
         return Remote
@@ -602,7 +603,7 @@ class FakeRay:
         return [first], [r for r in refs if r != first]
 
     def get(self, ref):
-        return {"name": ref, "status": "done", "seconds": 500.0}
+        return {"name": ref, "status": "done", "seconds": self.seconds}
 
 
 def fake_sweep(tmp_path, monkeypatch, cluster_cpus=0):
@@ -699,12 +700,11 @@ def test_a_sweep_until_a_time_goes_by_its_own_runs_when_the_machine_is_slower_to
     sweep scales its estimates by 2 and starts no run that would be cut off."""
     sweep, fake, clock = fake_sweep(tmp_path, monkeypatch)
     cells = until_cells(tmp_path, seeds=(1, 2, 3, 4))
-    start, get = clock[0], fake.get
-    fake.remote = lambda **kwargs: slow_remote(fake, tmp_path)
+    start, get, fake.seconds = clock[0], fake.get, 1000.0
 
     def finish(ref):  # the run's files as a finished run of 1000 s leaves them
         timed_run(tmp_path / ref, 1000.0)
-        return {**get(ref), "seconds": 1000.0}
+        return get(ref)
 
     fake.get = finish
     result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False, until=start + 2000)
@@ -714,21 +714,6 @@ def test_a_sweep_until_a_time_goes_by_its_own_runs_when_the_machine_is_slower_to
     printed = capsys.readouterr().out
     assert "this sweep's runs go 2.00x as slow as the finished runs here" in printed
     assert "needs about 18 min (its estimate + 10% at today's pace, 2.00x the history's)" in printed
-
-
-def slow_remote(fake, out):
-    """FakeRay's remote, with runs of 1000 s instead of 500."""
-
-    class Remote:
-        def __init__(self, function):
-            pass
-
-        def remote(self, cell, out):
-            fake.started.append((cell.name, fake.clock[0]))
-            fake.ends[cell.name] = fake.clock[0] + 1000.0
-            return cell.name
-
-    return Remote
 
 
 def test_the_dry_run_shows_what_until_would_start(tmp_path, capsys):

@@ -560,6 +560,33 @@ def test_a_card_says_when_its_model_was_a_students(tmp_path):
     assert run.trained_as() == "baseline [gamma0.9999]"
 
 
+def test_every_shipped_teacher_holds_its_networks_in_float32_and_nothing_more():
+    """What the wheel carries per teacher: its networks' float32 weights and a few small
+    settings, never a checkpoint's optimizer state or replay buffer (12 MB for Humanoid-v4's
+    TD3, against a 2 MB model), and no float64 or float16 copy of a network (docs/experiments.md,
+    "Package size": the teachers are shipped as they were trained)."""
+    from snapshotrl.builtin import shipped
+
+    for model in shipped().values():
+        saved = torch.load(model, map_location="cpu", weights_only=True)
+        parts = {k: v for k, v in saved.items() if isinstance(v, dict)}
+        tensors = [
+            t for part in parts.values() for t in part.values() if isinstance(t, torch.Tensor)
+        ]
+        # the networks' weights; a PPO teacher's normalisation statistics stay float64
+        networks = [
+            t
+            for k, part in parts.items()
+            if not k.endswith("_rms")
+            for t in part.values()
+            if isinstance(t, torch.Tensor)
+        ]
+        assert networks and {t.dtype for t in networks} == {torch.float32}, model.name
+        assert not {"optimizer", "buffer", "replay_buffer", "rb"} & set(saved), model.name
+        weights = sum(t.numel() * t.element_size() for t in tensors)
+        assert model.stat().st_size < 1.05 * weights + 64_000, model.name
+
+
 def test_every_teacher_card_in_results_has_its_model_committed():
     """A card under results/teachers/ describes a model beside it (same name, .pt): the model
     must be there and not ignored by git, or a fresh clone has the card and not the model."""

@@ -286,7 +286,16 @@ def _add_run_arguments(parser: argparse.ArgumentParser, method: bool) -> None:
         help="any hyper-parameter of the algorithm (e.g. learning_starts=5000); VALUE is JSON",
     )
     parser.add_argument(
-        "--resume", action="store_true", help="continue a killed run from its checkpoint"
+        "--resume", action="store_true", help="continue a killed or stopped run from its checkpoint"
+    )
+    parser.add_argument(
+        "--until",
+        type=_until,
+        metavar="WHEN",
+        help="a time to be done by (+3h, +90m, HH:MM, or 2026-12-20 18:00), as a job with a "
+        "wall-clock limit has: at WHEN the run saves a checkpoint and stops (exit status 75), "
+        "and --resume goes on from there as if it had never stopped. Ctrl-C and SIGTERM stop "
+        "it the same way at any time (twice: at once)",
     )
 
 
@@ -342,6 +351,7 @@ def _collect(args: argparse.Namespace) -> None:
 
 
 def _train(args: argparse.Namespace) -> None:
+    from .algos.run_files import stopping
     from .builtin import parse_builtin, resolve
     from .experiment import run
     from .wrappers import method_settings
@@ -366,17 +376,18 @@ def _train(args: argparse.Namespace) -> None:
         print(f"{args.method} does not use {', '.join(ignored)}: left at {their}", file=sys.stderr)
         settings.update({k: defaults_of(args.algo)[k] for k in ignored})
     settings = default_horizon_as_default(settings)
-    run_dir = run(
-        args.algo,
-        settings,
-        teacher=args.teacher,
-        snapshots=args.snapshots,
-        out=args.out,
-        resume=args.resume,
-        # the sweep's name for the same run: a variant never lands in the default run's
-        # directory, and a sweep finds what train ran
-        tag=variant_tag(args.algo, settings, args.teacher, args.snapshots),
-    )
+    with stopping(args.until):
+        run_dir = run(
+            args.algo,
+            settings,
+            teacher=args.teacher,
+            snapshots=args.snapshots,
+            out=args.out,
+            resume=args.resume,
+            # the sweep's name for the same run: a variant never lands in the default run's
+            # directory, and a sweep finds what train ran
+            tag=variant_tag(args.algo, settings, args.teacher, args.snapshots),
+        )
     print(f"{run_dir}: done; evaluations in {run_dir / 'evaluations.csv'}")
 
 
@@ -498,6 +509,7 @@ def _teacher_train(args: argparse.Namespace) -> None:
     import torch
 
     from .algos.config import config_type
+    from .algos.run_files import stopping
     from .experiment import algorithm, check_can_start, make_config
     from .runs import RunDir
     from .teachers import export_checkpoint, load_teacher, write_card
@@ -511,7 +523,8 @@ def _teacher_train(args: argparse.Namespace) -> None:
     config = make_config(args.algo, settings)
     if not args.resume:
         check_can_start(config, args.algo, Path(args.out))  # before its directory is touched
-    model = train(config, None, resume=args.resume)
+    with stopping(args.until):
+        model = train(config, None, resume=args.resume)
     if args.best:
         model = export_checkpoint(args.out, Path(args.out) / "teacher.pt", best=True)
     saved = torch.load(model, weights_only=True)
@@ -652,6 +665,12 @@ def _stdout_reader_left() -> bool:
         return True
 
 
+def _how_to_go_on(args: argparse.Namespace) -> str:
+    again = "the same command" + ("" if args.resume else " with --resume")
+    later = " (its teacher is written when the run is through)" if args.command == "teacher" else ""
+    return f"its checkpoint is written, and {again} goes on from there{later}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command is None or (args.command == "teacher" and args.teacher_command is None):
@@ -661,7 +680,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0
     from .checks import TRUST_PICKLE_VARIABLE
-    from .errors import MissingDependencyError, SnapshotError
+    from .errors import MissingDependencyError, RunStopped, SnapshotError
 
     if getattr(args, "trust_pickle", False):  # the environment reaches sweep workers too
         os.environ[TRUST_PICKLE_VARIABLE] = "1"
@@ -697,6 +716,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ) as error:
         print(f"snapshotrl: error: {error}", file=sys.stderr)
         return 2
+    except RunStopped as stopped:  # on purpose, with a checkpoint: say how to go on
+        print(f"snapshotrl: {stopped}; {_how_to_go_on(args)}", file=sys.stderr)
+        return RunStopped.EXIT_STATUS
     except BrokenPipeError:  # `snapshotrl sweep --dry-run | head`: the reader left, which is fine
         if not _stdout_reader_left():  # another pipe broke: that is an error
             raise

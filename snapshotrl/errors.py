@@ -24,3 +24,14 @@ class DatasetFileError(SnapshotError, ValueError):
 
 class MissingDependencyError(ImportError):
     """An optional dependency (an extra such as ``snapshotrl[experiments]``) is not installed."""
+
+
+class RunStopped(Exception):
+    """A run stopped before its end on purpose (Ctrl-C, SIGTERM, ``--until``), with a
+    checkpoint at ``step``: ``--resume`` goes on from there as if it had never stopped."""
+
+    EXIT_STATUS = 75  # EX_TEMPFAIL: not done, try again later
+
+    def __init__(self, step: int, reason: str) -> None:
+        super().__init__(f"stopped at step {step:,} ({reason})")
+        self.step, self.reason = step, reason

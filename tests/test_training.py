@@ -140,6 +140,99 @@ def test_a_resumed_run_is_the_run_that_was_never_stopped(
                 ), (name, key)
 
 
+@pytest.mark.parametrize("algo", [td3, sac, ppo], ids=["td3", "sac", "ppo"])
+def test_a_run_stopped_by_a_signal_or_its_deadline_goes_on_as_if_never_stopped(
+    tmp_path, teacher_data, monkeypatch, algo
+):
+    """SIGTERM (or Ctrl-C) mid-run, and an --until time that has come, stop the loop at its
+    next step with a checkpoint there, between the periodic ones; --resume then gives the run
+    that never stopped, evaluation for evaluation."""
+    import signal
+
+    from snapshotrl.errors import RunStopped
+
+    ds = snapshotrl.SnapshotDataset.load(teacher_data)
+    settings = {"env_id": "Hopper-v4", "method": "s3rl", "truncate": 20}
+    settings |= {"eval_every": 150, "checkpoint_every": 600}
+    whole = algo.train(tiny(algo, **settings, out=str(tmp_path / "whole")), ds)
+    steps = [r["step"] for r in rows(whole.parent / "evaluations.csv")]
+    assert steps == [str(s) for s in range(0, 901, 150)]
+
+    real_evaluate = evaluation.evaluate
+
+    def signalling_evaluate(policy, env, episodes, seed, **kwargs):
+        if seed == 1 + 10_000 + 450:  # the evaluation at step 450: no checkpoint there
+            signal.raise_signal(signal.SIGTERM)
+        return real_evaluate(policy, env, episodes, seed, **kwargs)
+
+    monkeypatch.setattr(evaluation, "evaluate", signalling_evaluate)
+    stopped = tmp_path / "signal"
+    config = tiny(algo, **settings, out=str(stopped))
+    with pytest.raises(RunStopped, match="SIGTERM") as error, run_files.stopping():
+        algo.train(config, ds)
+    monkeypatch.setattr(evaluation, "evaluate", real_evaluate)
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # put back as it was
+    # TD3 and SAC stop at the step of the signal; PPO after its rollout (150 steps a rollout)
+    assert error.value.step == (600 if algo is ppo else 450)
+    saved = torch.load(stopped / "checkpoint.pt", weights_only=True)
+    assert saved["step"] == error.value.step and not (stopped / "done.json").exists()
+    runs = [stopped]
+
+    if algo is td3:  # a deadline already past: the first step is where it stops
+        deadline = tmp_path / "until"
+        with pytest.raises(RunStopped, match="--until") as error, run_files.stopping(until=1.0):
+            algo.train(tiny(algo, **settings, out=str(deadline)), ds)
+        assert error.value.step == 0
+        runs.append(deadline)
+
+    for run_dir in runs:
+        algo.train(tiny(algo, **settings, out=str(run_dir)), ds, resume=True)
+        a, b = rows(whole.parent / "evaluations.csv"), rows(run_dir / "evaluations.csv")
+        assert [r["step"] for r in b] == steps, run_dir.name
+        for x, y in zip(a, b):
+            assert (x["returns"], x["episode_lengths"]) == (y["returns"], y["episode_lengths"])
+
+
+def test_train_stopped_by_ctrl_c_says_how_to_go_on(tmp_path, monkeypatch, capsys):
+    import signal
+
+    real_evaluate = evaluation.evaluate
+
+    def interrupting_evaluate(policy, env, episodes, seed, **kwargs):
+        if seed == 1 + 10_000 + 300:
+            signal.raise_signal(signal.SIGINT)
+        return real_evaluate(policy, env, episodes, seed, **kwargs)
+
+    monkeypatch.setattr(evaluation, "evaluate", interrupting_evaluate)
+    argv = ["train", "--env", "Hopper-v4", "--method", "baseline", "--total-timesteps", "600"]
+    argv += ["--eval-every", "300", "--checkpoint-every", "600", "--threads", "1"]
+    argv += ["--set", "learning_starts=300", "--no-progress", "--out", str(tmp_path)]
+    argv += ["--until", "+3h"]
+    assert main(argv) == 75
+    err = capsys.readouterr().err
+    assert "stopped at step 300 (SIGINT); its checkpoint is written" in err
+    assert "the same command with --resume goes on from there" in err
+    monkeypatch.setattr(evaluation, "evaluate", real_evaluate)
+    assert main([*argv, "--resume"]) == 0
+    run_dir = tmp_path / "Hopper-v4__td3__baseline__seed1__learning_starts300"
+    assert [r["step"] for r in rows(run_dir / "evaluations.csv")] == ["0", "300", "600"]
+    assert "until" not in json.loads((run_dir / "config.json").read_text())
+
+
+def test_a_second_ctrl_c_does_not_wait_for_the_step(tmp_path):
+    """The first Ctrl-C asks the loop to stop at its next step; a second one, while it has not
+    (a long evaluation, the teacher's snapshots), interrupts at once, as without snapshotrl."""
+    import signal
+
+    with run_files.stopping():
+        signal.raise_signal(signal.SIGINT)
+        assert run_files.stop_asked()
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert not run_files.stop_asked()
+
+
 @pytest.mark.parametrize(
     "algo, samples", [(td3, True), (td3, False), (sac, True)], ids=["td3", "td3-no-samples", "sac"]
 )

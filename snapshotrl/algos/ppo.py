@@ -378,6 +378,9 @@ def train(
             evaluations(global_step, run_files.now() - clock)
             checkpointer.save(global_step, run_files.now() - clock, env, raw_obs)
             last_checkpoint = global_step
+        if run_files.stop_asked():
+            evaluations(global_step, run_files.now() - clock)  # first, as for a checkpoint above
+            run_files.stop_here(checkpointer, global_step, run_files.now() - clock, env, raw_obs)
         if config.anneal_lr:
             optimizer.param_groups[0]["lr"] = (
                 1.0 - (iteration - 1.0) / num_iterations

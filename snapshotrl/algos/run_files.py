@@ -7,12 +7,16 @@ start and end of a training loop.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
 import re
+import signal
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +25,7 @@ import numpy as np
 import torch
 
 import snapshotrl
-from snapshotrl.errors import MissingDependencyError
+from snapshotrl.errors import MissingDependencyError, RunStopped
 from snapshotrl.runs import RunDir, cpu_model, refuse_resume
 
 from .checkpoint import Checkpointer, save_atomic
@@ -207,6 +211,64 @@ class Progress:
 
 def now() -> float:
     return time.perf_counter()
+
+
+class _StopRequest:
+    """What asks the running loop to stop: a signal (Ctrl-C, SIGTERM) or a deadline."""
+
+    def __init__(self, until: float | None) -> None:
+        self.until, self.signal = until, None
+
+    def reason(self) -> str | None:
+        if self.signal is not None:
+            return signal.Signals(self.signal).name
+        if self.until is not None and time.time() >= self.until:
+            return "the --until time"
+        return None
+
+
+_stop = _StopRequest(None)  # the process's; set by :func:`stopping`
+
+
+@contextlib.contextmanager
+def stopping(until: float | None = None) -> Iterator[None]:
+    """Inside this, Ctrl-C, SIGTERM and the time ``until`` (seconds since the epoch) stop a
+    training loop at its next step with a checkpoint (:class:`~snapshotrl.errors.RunStopped`), instead of killing it
+    between checkpoints. A second Ctrl-C or SIGTERM kills at once, as without it. Signals are
+    caught only in the main thread (elsewhere Python cannot), the deadline everywhere."""
+    global _stop
+    outer, _stop = _stop, _StopRequest(until)
+    request, caught = _stop, {}
+
+    def handler(number: int, frame: Any) -> None:
+        if request.signal is not None:  # the second time: no more waiting
+            signal.signal(number, caught[number])
+            signal.raise_signal(number)
+        request.signal = number
+
+    if threading.current_thread() is threading.main_thread():
+        for number in (signal.SIGINT, signal.SIGTERM):
+            caught[number] = signal.signal(number, handler)
+    try:
+        yield
+    finally:
+        for number, previous in caught.items():
+            signal.signal(number, previous)
+        _stop = outer
+
+
+def stop_asked() -> bool:
+    """Whether the running loop should stop now (a clock read, and a flag)."""
+    return _stop.reason() is not None
+
+
+def stop_here(
+    checkpointer: Checkpointer, step: int, wall_time: float, env: gym.Env, obs: np.ndarray
+) -> None:
+    """Save a checkpoint at ``step`` (the top of a loop's step, where the periodic ones are
+    taken) and raise :class:`~snapshotrl.errors.RunStopped`."""
+    checkpointer.save(step, wall_time, env, obs)
+    raise RunStopped(step, _stop.reason() or "asked")
 
 
 def start_run(

@@ -213,6 +213,8 @@ def train(
         evaluations(global_step, run_files.now() - clock)
         if global_step % config.checkpoint_every == 0 and global_step > start:
             checkpointer.save(global_step, run_files.now() - clock, env, obs)
+        if run_files.stop_asked():
+            run_files.stop_here(checkpointer, global_step, run_files.now() - clock, env, obs)
 
         if global_step < config.learning_starts and not config.init_from:
             action = np_rng.uniform(low, high).astype(np.float32)

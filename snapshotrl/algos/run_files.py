@@ -233,9 +233,10 @@ _stop = _StopRequest(None)  # the process's; set by :func:`stopping`
 @contextlib.contextmanager
 def stopping(until: float | None = None) -> Iterator[None]:
     """Inside this, Ctrl-C, SIGTERM and the time ``until`` (seconds since the epoch) stop a
-    training loop at its next step with a checkpoint (:class:`~snapshotrl.errors.RunStopped`), instead of killing it
-    between checkpoints. A second Ctrl-C or SIGTERM kills at once, as without it. Signals are
-    caught only in the main thread (elsewhere Python cannot), the deadline everywhere."""
+    training loop at its next step with a checkpoint there (it raises
+    :class:`~snapshotrl.errors.RunStopped`), instead of killing it between checkpoints. A
+    second Ctrl-C or SIGTERM kills at once, as without it. Signals are caught only in the main
+    thread (elsewhere Python cannot), the deadline everywhere."""
     global _stop
     outer, _stop = _stop, _StopRequest(until)
     request, caught = _stop, {}
@@ -248,7 +249,8 @@ def stopping(until: float | None = None) -> Iterator[None]:
 
     if threading.current_thread() is threading.main_thread():
         for number in (signal.SIGINT, signal.SIGTERM):
-            caught[number] = signal.signal(number, handler)
+            previous = signal.signal(number, handler)  # None: one set outside Python
+            caught[number] = signal.SIG_DFL if previous is None else previous
     try:
         yield
     finally:

@@ -166,12 +166,13 @@ def test_a_run_stopped_by_a_signal_or_its_deadline_goes_on_as_if_never_stopped(
         return real_evaluate(policy, env, episodes, seed, **kwargs)
 
     monkeypatch.setattr(evaluation, "evaluate", signalling_evaluate)
+    before = signal.getsignal(signal.SIGTERM)  # the default, or Ray's after a sweep test
     stopped = tmp_path / "signal"
     config = tiny(algo, **settings, out=str(stopped))
     with pytest.raises(RunStopped, match="SIGTERM") as error, run_files.stopping():
         algo.train(config, ds)
     monkeypatch.setattr(evaluation, "evaluate", real_evaluate)
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # put back as it was
+    assert signal.getsignal(signal.SIGTERM) is before  # put back as it was
     # TD3 and SAC stop at the step of the signal; PPO after its rollout (150 steps a rollout)
     assert error.value.step == (600 if algo is ppo else 450)
     saved = torch.load(stopped / "checkpoint.pt", weights_only=True)
@@ -219,18 +220,22 @@ def test_train_stopped_by_ctrl_c_says_how_to_go_on(tmp_path, monkeypatch, capsys
     assert "until" not in json.loads((run_dir / "config.json").read_text())
 
 
-def test_a_second_ctrl_c_does_not_wait_for_the_step(tmp_path):
+def test_a_second_ctrl_c_does_not_wait_for_the_step():
     """The first Ctrl-C asks the loop to stop at its next step; a second one, while it has not
     (a long evaluation, the teacher's snapshots), interrupts at once, as without snapshotrl."""
     import signal
 
-    with run_files.stopping():
-        signal.raise_signal(signal.SIGINT)
-        assert run_files.stop_asked()
-        with pytest.raises(KeyboardInterrupt):
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # Python's own
+    try:
+        with run_files.stopping():
             signal.raise_signal(signal.SIGINT)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    assert not run_files.stop_asked()
+            assert run_files.stop_asked()
+            with pytest.raises(KeyboardInterrupt):
+                signal.raise_signal(signal.SIGINT)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert not run_files.stop_asked()
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @pytest.mark.parametrize(

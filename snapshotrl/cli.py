@@ -666,8 +666,16 @@ def _stdout_reader_left() -> bool:
 
 
 def _how_to_go_on(args: argparse.Namespace) -> str:
+    import shlex
+
     again = "the same command" + ("" if args.resume else " with --resume")
-    later = " (its teacher is written when the run is through)" if args.command == "teacher" else ""
+    later = (
+        f" (its teacher is written when the run is through; `snapshotrl teacher export "
+        f"{shlex.quote(args.out)}{' --best' if args.best else ''} --out teacher.pt` writes one "
+        "from it now)"
+        if args.command == "teacher"
+        else ""
+    )
     return f"its checkpoint is written, and {again} goes on from there{later}"
 
 

@@ -195,6 +195,7 @@ def test_a_run_stopped_by_a_signal_or_its_deadline_goes_on_as_if_never_stopped(
 
 
 def test_train_stopped_by_ctrl_c_says_how_to_go_on(tmp_path, monkeypatch, capsys):
+    import shlex
     import signal
 
     real_evaluate = evaluation.evaluate
@@ -205,10 +206,10 @@ def test_train_stopped_by_ctrl_c_says_how_to_go_on(tmp_path, monkeypatch, capsys
         return real_evaluate(policy, env, episodes, seed, **kwargs)
 
     monkeypatch.setattr(evaluation, "evaluate", interrupting_evaluate)
-    argv = ["train", "--env", "Hopper-v4", "--method", "baseline", "--total-timesteps", "600"]
-    argv += ["--eval-every", "300", "--checkpoint-every", "600", "--threads", "1"]
-    argv += ["--set", "learning_starts=300", "--no-progress", "--out", str(tmp_path)]
-    argv += ["--until", "+3h"]
+    common = ["--env", "Hopper-v4", "--total-timesteps", "600", "--eval-every", "300"]
+    common += ["--checkpoint-every", "600", "--threads", "1", "--set", "learning_starts=300"]
+    common += ["--no-progress"]
+    argv = ["train", *common, "--method", "baseline", "--out", str(tmp_path), "--until", "+3h"]
     assert main(argv) == 75
     err = capsys.readouterr().err
     assert "stopped at step 300 (SIGINT); its checkpoint is written" in err
@@ -218,6 +219,17 @@ def test_train_stopped_by_ctrl_c_says_how_to_go_on(tmp_path, monkeypatch, capsys
     run_dir = tmp_path / "Hopper-v4__td3__baseline__seed1__learning_starts300"
     assert [r["step"] for r in rows(run_dir / "evaluations.csv")] == ["0", "300", "600"]
     assert "until" not in json.loads((run_dir / "config.json").read_text())
+
+    # teacher train: the same, and the export command it prints works on the stopped run
+    monkeypatch.setattr(evaluation, "evaluate", interrupting_evaluate)
+    teacher_argv = ["teacher", "train", *common, "--out", str(tmp_path / "t"), "--best"]
+    assert main(teacher_argv) == 75
+    printed = capsys.readouterr().err.split("`")[1]
+    assert printed.startswith("snapshotrl teacher export") and "--best" in printed
+    monkeypatch.setattr(evaluation, "evaluate", real_evaluate)
+    monkeypatch.chdir(tmp_path)
+    assert main([*shlex.split(printed)[1:], "--episodes", "1"]) == 0
+    assert json.loads((tmp_path / "teacher.json").read_text())["steps"] == 300
 
 
 def test_a_second_ctrl_c_does_not_wait_for_the_step():

@@ -86,6 +86,8 @@ def _uses(method: str, chosen: dict[str, Any] | None = None, algo: str | None = 
         used.add("truncate")
     if "plain_reset_prob" in settings:
         used |= {"mix_from", "mix_to"}
+    if "stall_window" in settings:
+        used.add("stall_window")
     return used
 
 

@@ -36,13 +36,17 @@ __all__ = [
 # The methods of the paper's ablation, by the names used everywhere (CLI, files, plots) ...
 # ``srl-paper`` is SRL as the paper's code ran it: a fresh time limit from each snapshot.
 ABLATION = ("baseline", "baseline+stt", "srl", "srl-paper", "srl+sc", "srl+stt", "s3rl")
-# ... S3RL with some plain starts mixed into the phase (beyond the paper), and Jump-Start RL,
-# the closest related idea, to compare against.
-METHODS = (*ABLATION, "s3rl+mix", "jsrl")
+# ... S3RL with some plain starts mixed into the phase, or with snapshot starts only when the
+# student stalls (both beyond the paper), and Jump-Start RL, the closest related idea.
+METHODS = (*ABLATION, "s3rl+mix", "s3rl+stall", "jsrl")
 
 
 def method_settings(
-    method: str, clusters: int = 6, truncate: int = 100, mix: tuple[float, float] = (0.0, 1.0)
+    method: str,
+    clusters: int = 6,
+    truncate: int = 100,
+    mix: tuple[float, float] = (0.0, 1.0),
+    stall_window: int = 5,
 ) -> dict[str, Any] | None:
     """How a method builds its training env: the :class:`SnapshotReset` arguments, or
     ``{"jump_start": True}`` for ``jsrl`` (a :class:`JumpStart` wrapper), or ``None`` for no
@@ -56,6 +60,8 @@ def method_settings(
     {'snapshots': True, 'clusters': None, 'truncate': None, 'fresh_time_limit': True}
     >>> method_settings("s3rl+mix", mix=(0.5, 0.5))["plain_reset_prob"]
     (0.5, 0.5)
+    >>> method_settings("s3rl+stall")["stall_window"]
+    5
     >>> method_settings("jsrl")
     {'jump_start': True}
     """
@@ -77,6 +83,12 @@ def method_settings(
             "clusters": clusters,
             "truncate": truncate,
             "plain_reset_prob": tuple(mix),
+        },
+        "s3rl+stall": {
+            "snapshots": True,
+            "clusters": clusters,
+            "truncate": truncate,
+            "stall_window": stall_window,
         },
         "jsrl": {"jump_start": True},
     }
@@ -170,6 +182,57 @@ class PhaseEpisode:
         self.steps, self.total = int(state["episode_steps"]), float(state["episode_return"])
 
 
+class StallGate:
+    """Whether the next reset of the phase starts from a snapshot (``s3rl+stall``): only when
+    the student has stopped improving from the env's own starts.
+
+    After each plain episode the mean return of the last ``window`` plain episodes is compared
+    with the mean of the ``window`` before them. Not higher: the student has stalled, and the
+    next resets are snapshot starts until they have taken as many steps as that plain episode
+    did (the snapshot episode running then goes on to its end). Until ``2 * window`` plain
+    episodes have ended, and whenever the student is still improving, resets are plain.
+
+    >>> gate = StallGate(window=2)
+    >>> for r in (1.0, 2.0, 3.0, 4.0):
+    ...     gate.plain_episode_ended(r, length=10)
+    >>> gate.snapshot_next()   # 3.5 after 1.5: improving
+    False
+    >>> gate.plain_episode_ended(0.0, length=10)
+    >>> gate.snapshot_next()   # 2.0 after 2.5: stalled
+    True
+    >>> for _ in range(10):
+    ...     gate.snapshot_step()
+    >>> gate.snapshot_next()   # the stall's 10 steps are spent
+    False
+    """
+
+    def __init__(self, window: int) -> None:
+        check_count("stall_window", window, 1)
+        self.window = int(window)
+        self.returns: list[float] = []  # of the last 2 * window plain episodes, oldest first
+        self.budget = 0  # snapshot steps left before the next plain start
+
+    def snapshot_next(self) -> bool:
+        return self.budget > 0
+
+    def plain_episode_ended(self, episode_return: float, length: int) -> None:
+        self.returns = [*self.returns, float(episode_return)][-2 * self.window :]
+        if len(self.returns) == 2 * self.window:
+            before, recent = self.returns[: self.window], self.returns[self.window :]
+            if np.mean(recent) <= np.mean(before):
+                self.budget = int(length)
+
+    def snapshot_step(self) -> None:
+        self.budget = max(self.budget - 1, 0)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"returns": list(self.returns), "budget": self.budget}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.returns = [float(r) for r in state["returns"]]
+        self.budget = int(state["budget"])
+
+
 def _warn_if_counted_outside(caller: Any) -> None:
     """Warn (once per wrapper) when an episode-statistics wrapper sits *outside* SnapshotReset:
     it would count the short phase episodes as if they were real (SB3 puts its ``Monitor``
@@ -234,6 +297,10 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
       rising linearly over the phase (a gradual weaning instead of a switch). Such an episode
       is a real one: the env's own start and time limit, no STT cut, reported in
       ``info["episode"]`` as after the phase. ``EpisodeStart.snapshot`` is -1 for it.
+    * **Snapshot starts on stalls** (``stall_window=n``, method ``s3rl+stall``; beyond the
+      paper, adaptive). During the phase resets are plain (real episodes, as with mixing)
+      while the student's plain returns are still rising, and snapshot starts for about as
+      many steps as a plain episode after one that shows a stall: see :class:`StallGate`.
     * **Weaning.** Steps taken through this wrapper are counted; the episode running when the
       count reaches ``phase_steps`` is truncated at that step, and from then on the wrapper is
       transparent: plain resets, the env's own time limit, nothing else changed.
@@ -285,6 +352,7 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         seed: int | None = None,
         fresh_time_limit: bool = False,
         plain_reset_prob: float | tuple[float, float] = 0.0,
+        stall_window: int | None = None,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
             self,
@@ -295,6 +363,7 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
             seed=seed,
             fresh_time_limit=fresh_time_limit,
             plain_reset_prob=plain_reset_prob,
+            stall_window=stall_window,
             _disable_deepcopy=True,
         )
         gym.Wrapper.__init__(self, env)
@@ -318,6 +387,14 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(
                 "plain_reset_prob mixes plain starts into snapshot starts: give a dataset"
             )
+        self.stall_window = stall_window
+        self._gate = None if stall_window is None else StallGate(stall_window)
+        if self._gate is not None and (dataset is None or self._mixing):
+            raise ValueError(
+                "stall_window chooses between plain and snapshot starts by the student's progress: "
+                "give a dataset, and no plain_reset_prob"
+            )
+        self._plain_in_phase = False  # the running episode is a plain start of the phase
         self.phase_steps = int(phase_steps)
         self.clusters = clusters if dataset is not None else None
         self.labels: np.ndarray | None = None  # cluster of each snapshot
@@ -355,6 +432,8 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
             "snapshot": self._snapshot,
             "sampler_rng": None if self._sampler is None else self._sampler.rng.bit_generator.state,
             "mix_rng": None if self._mix_rng is None else self._mix_rng.bit_generator.state,
+            "stall": None if self._gate is None else self._gate.state_dict(),
+            "plain_in_phase": self._plain_in_phase,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -367,6 +446,9 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._sampler.rng.bit_generator.state = state["sampler_rng"]
         if self._mix_rng is not None and state.get("mix_rng") is not None:
             self._mix_rng.bit_generator.state = state["mix_rng"]
+        if self._gate is not None and state.get("stall") is not None:
+            self._gate.load_state_dict(state["stall"])
+        self._plain_in_phase = bool(state.get("plain_in_phase", False))
 
     @property
     def in_phase(self) -> bool:
@@ -405,12 +487,16 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
             both = [seed] if self._seed is None else [seed, self._seed]
             self._sampler = self._make_sampler(both)  # seeded with the env, as a plain reset
             self._mix_rng = self._make_mix_rng(both)
-        plain = (
-            in_phase
-            and self._mixing
-            and self._mix_rng.random()
-            < plain_reset_probability(self.plain_reset_prob, self.total_steps, self.phase_steps)
-        )
+        if self._gate is not None:
+            plain = in_phase and not self._gate.snapshot_next()
+        else:
+            plain = (
+                in_phase
+                and self._mixing
+                and self._mix_rng.random()
+                < plain_reset_probability(self.plain_reset_prob, self.total_steps, self.phase_steps)
+            )
+        self._plain_in_phase = plain
         self._phase_episode = (
             in_phase and not plain and (self.dataset is not None or self.truncate is not None)
         )
@@ -449,6 +535,11 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.total_steps += 1
         self._episode.step(reward)
+        if self._gate is not None:
+            if self._phase_episode:
+                self._gate.snapshot_step()
+            elif self._plain_in_phase and (terminated or truncated):
+                self._gate.plain_episode_ended(self._episode.total, self._episode.steps)
         if self._phase_episode and not terminated:
             # STT, and the end of the phase: no phase episode runs past phase_steps.
             if self.total_steps == self.phase_steps or (
@@ -733,8 +824,9 @@ def make_vector_env(
         vectorization: ``"sync"`` (SyncVectorEnv) or ``"async"`` (AsyncVectorEnv);
             ``vectorization_mode`` is the same, by the name ``gym.make_vec`` gives it.
         wrapper_kwargs: ``clusters``, ``truncate``, ``fresh_time_limit``,
-            ``plain_reset_prob``, as for :class:`SnapshotReset` (a mixing schedule runs over
-            each sub-env's own share of the phase).
+            ``plain_reset_prob``, ``stall_window``, as for :class:`SnapshotReset` (a mixing
+            schedule runs over each sub-env's own share of the phase; each sub-env watches its
+            own plain episodes for stalls).
     """
     if vectorization_mode is not None:  # Gymnasium's own name for it (gym.make_vec)
         vectorization = str(getattr(vectorization_mode, "value", vectorization_mode))

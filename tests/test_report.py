@@ -723,6 +723,7 @@ def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_t
             write_run(root, env, "s3rl", seed, dip + lift + noise)
             mixed = np.where(STEPS <= 50_000, rising, 0.8 * np.minimum(STEPS / 150_000, 1))
             write_run(root, env, "s3rl+mix", seed, mixed + lift + noise, config={"mix_from": 0.0})
+        write_run(root, "Hopper-v4", "s3rl+stall", seed, rising + 0.3 + noise)  # one env only
     refs = tmp_path / "refs.json"
     refs.write_text(json.dumps(REFERENCES))
     out = tmp_path / "report"
@@ -741,8 +742,11 @@ def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_t
         # final: 0.8 against s3rl's 0.9, lower by 0.10 with the same noise on both sides
         assert cells[7:9] == [f"{0.8 + lift:.2f}", f"{0.9 + lift:.2f}"]
         assert cells[9].startswith("-0.10 [") and "**lower**" in cells[9]
-    # a report without s3rl+mix runs has no such section
-    for run in root.glob("*s3rl+mix*"):
+    # s3rl+stall, snapshot starts on the student's stalls, is held to the same two numbers
+    (stall,) = [x for x in table if x.startswith("| s3rl+stall |")]
+    assert stall.split(" | ")[1] == "Hopper-v4" and "**higher**" in stall.split(" | ")[5]
+    # a report without s3rl+mix or s3rl+stall runs has no such section
+    for run in [*root.glob("*s3rl+mix*"), *root.glob("*s3rl+stall*")]:
         shutil.rmtree(run)
     assert main([*argv, "--no-paper"]) == 0
     assert "### Mixed starts" not in (out / "report.md").read_text()

@@ -82,8 +82,15 @@ def tiny(algo, **settings):
 
 @pytest.mark.parametrize(
     "algo, method",
-    [(td3, "s3rl"), (sac, "s3rl"), (ppo, "s3rl"), (td3, "jsrl"), (ppo, "jsrl")],
-    ids=["td3", "sac", "ppo", "td3-jsrl", "ppo-jsrl"],
+    [
+        (td3, "s3rl"),
+        (sac, "s3rl"),
+        (ppo, "s3rl"),
+        (td3, "jsrl"),
+        (ppo, "jsrl"),
+        (td3, "s3rl+stall"),
+    ],
+    ids=["td3", "sac", "ppo", "td3-jsrl", "ppo-jsrl", "td3-stall"],
 )
 def test_a_resumed_run_is_the_run_that_was_never_stopped(
     tmp_path, teacher_data, monkeypatch, algo, method
@@ -94,6 +101,8 @@ def test_a_resumed_run_is_the_run_that_was_never_stopped(
     settings = {"env_id": "Hopper-v4", "method": method, "truncate": 20, "jsrl_horizon": 40}
     if method == "jsrl":  # the return curriculum moves at 600, where the run is checkpointed
         settings |= {"phase_steps": 900, "jsrl_tolerance": 0.999}
+    if method == "s3rl+stall":  # the gate's returns and budget at 600 decide the starts after
+        settings |= {"phase_steps": 900, "stall_window": 1}
     config_type = lambda **kw: tiny(algo, **kw)  # noqa: E731
     policy = load_teacher("builtin", env_id="Hopper-v4").policy if method == "jsrl" else None
     train = lambda config, ds, **kw: algo.train(config, ds, teacher=policy, **kw)  # noqa: E731

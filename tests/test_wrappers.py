@@ -344,6 +344,139 @@ def test_vector_envs_mix_over_each_sub_envs_share(hopper_ds):
         envs.close()
 
 
+class ScriptedReturns(gym.Wrapper):
+    """Inside SnapshotReset: rewards that make the k-th plain episode of Pendulum (200 steps)
+    return ``returns[k]``, and 0 in snapshot episodes. Which kind of episode runs is only known
+    outside, so the test's loop sets ``plain`` and counts ``plain_episodes``. Its counters are
+    the test's bookkeeping, not env state a snapshot must restore."""
+
+    def __init__(self, env, returns):
+        super().__init__(env)
+        self.returns, self.plain_episodes, self.plain = list(returns), 0, True
+
+    def step(self, action):
+        obs, _, terminated, truncated, info = self.env.step(action)
+        k = min(self.plain_episodes, len(self.returns) - 1)
+        reward = self.returns[k] / 200 if self.plain else 0.0
+        return obs, reward, terminated, truncated, info
+
+
+snapshotrl.register_stateless_wrapper(ScriptedReturns)
+
+
+def stall_run(returns, window=3, steps=6000, phase_steps=5000, state_at=None):
+    """Pendulum (200 steps an episode, never terminated), T=20, s3rl+stall; the k-th plain
+    episode returns ``returns[k]``. The kinds of start in order, "p" or "s", and the wrapper
+    (or, with ``state_at``, its state after that many steps)."""
+    ds = collect("Pendulum-v1", episodes=2, every=10)
+    scripted = ScriptedReturns(gym.make("Pendulum-v1"), returns)
+    env = SnapshotReset(
+        scripted, ds, truncate=20, phase_steps=phase_steps, stall_window=window, seed=1
+    )
+    kinds, (_, info), new_episode = [], env.reset(seed=0), True
+    for t, action in enumerate(random_actions(env, steps, seed=0)):
+        if new_episode:
+            scripted.plain = "snapshot" not in info
+            kinds.append("p" if scripted.plain else "s")
+        if t == state_at:
+            return env.state_dict()
+        _, _, terminated, truncated, _ = env.step(action)
+        new_episode = terminated or truncated
+        if new_episode:
+            scripted.plain_episodes += scripted.plain
+            _, info = env.reset()
+    return "".join(kinds), env
+
+
+def test_stall_starts_are_plain_while_the_student_improves():
+    """s3rl+stall: every start of the phase is plain while each plain episode's return is
+    higher than the last (a mean of 3 always above the mean of the 3 before)."""
+    kinds, env = stall_run(returns=range(100))
+    assert set(kinds) == {"p"} and len(kinds) == 30
+    assert all(s.snapshot == -1 for s in env.starts)
+
+
+def test_after_a_stall_come_snapshot_starts_for_the_plain_episodes_steps():
+    """Returns 0, 1, 2, 3, 4, 5, then 5 again and again: the first check (after 6 plain
+    episodes) sees a mean of 4 after 1, improving; the means stop rising at the 11th plain
+    episode (5 after 5: not higher). After it and after every plain episode since, 200 steps of
+    snapshot starts (10 episodes of T=20), then a plain start, until the phase ends at 5,000
+    steps; only plain starts after it."""
+    kinds, env = stall_run(returns=[0, 1, 2, 3, 4, 5] + [5] * 100)
+    in_phase = "".join(k for k, s in zip(kinds, env.starts) if s.step < 5000)
+    assert in_phase == "p" * 11 + ("s" * 10 + "p") * ((5000 - 11 * 200) // 400)
+    after = [k for k, s in zip(kinds, env.starts) if s.step >= 5000]
+    assert after and set(after) == {"p"}
+
+
+def test_a_stall_after_a_short_plain_episode_gives_at_least_one_snapshot_episode():
+    """The stall's steps are spent by snapshot steps; the snapshot episode running when they
+    are spent goes on to its end (T=20), so a 3-step budget still gives one whole episode."""
+    gate = snapshotrl.wrappers.StallGate(window=1)
+    gate.plain_episode_ended(5.0, length=3)
+    gate.plain_episode_ended(4.0, length=3)
+    assert gate.snapshot_next() and gate.budget == 3
+    for _ in range(3):
+        gate.snapshot_step()
+    assert not gate.snapshot_next()
+    gate.snapshot_step()  # more snapshot steps than the budget: it stays at 0
+    assert gate.budget == 0
+
+
+def test_stall_starts_resume_where_they_stopped():
+    """A wrapper loaded with the state of one stopped mid-stall (100 steps into the 200 of the
+    first stall) goes on with snapshot starts, where a fresh one would start plain."""
+    returns = [0, 1, 2, 3, 4, 5] + [5] * 100
+    state = stall_run(returns, state_at=2300)
+    assert state["stall"]["budget"] == 100
+    assert state["stall"]["returns"] == pytest.approx([5.0] * 6)  # the 6th to the 11th
+    ds = collect("Pendulum-v1", episodes=2, every=10)
+
+    def make():
+        return SnapshotReset(
+            gym.make("Pendulum-v1"), ds, truncate=20, phase_steps=5000, stall_window=3, seed=1
+        )
+
+    fresh, loaded = make(), make()
+    loaded.load_state_dict(state)
+    assert loaded.state_dict()["stall"] == state["stall"]
+    assert "snapshot" in loaded.reset()[1] and "snapshot" not in fresh.reset()[1]
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"stall_window": 0}, "stall_window"),
+        ({"stall_window": 2.5}, "stall_window"),
+        ({"stall_window": 3, "plain_reset_prob": 0.5}, "plain_reset_prob"),
+        ({"stall_window": 3, "dataset": None}, "dataset"),
+    ],
+)
+def test_stall_starts_refuse_bad_settings(hopper_ds, kwargs, match):
+    kwargs = {"dataset": hopper_ds, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        SnapshotReset(gym.make("Hopper-v4"), kwargs.pop("dataset"), **kwargs)
+
+
+def test_vector_envs_watch_their_own_plain_episodes_for_stalls(hopper_ds):
+    envs = snapshotrl.make_vector_env(
+        "Hopper-v4", 2, hopper_ds, phase_steps=4000, truncate=10, stall_window=2, seed=0
+    )
+    try:
+        assert envs.get_attr("stall_window") == (2, 2)
+        envs.reset(seed=0)
+        envs.action_space.seed(0)
+        for _ in range(1500):
+            envs.step(envs.action_space.sample())
+        for starts, gate in zip(vector_starts(envs), envs.get_attr("_gate")):
+            assert starts[0].snapshot == -1  # plain until 4 plain episodes have ended
+            plain = [s for s in starts if s.snapshot == -1]
+            assert len(plain) >= 4 and len(plain) < len(starts)  # random play stalls
+            assert gate.returns and len(gate.returns) <= 4
+    finally:
+        envs.close()
+
+
 def vector_starts(envs) -> list[list]:
     return list(envs.get_attr("starts"))
 

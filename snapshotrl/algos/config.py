@@ -9,7 +9,7 @@ for what a resumed run may change (``snapshotrl.runs``). Fields declared without
 This module needs no torch, so that sweeps and reports can read configs without it.
 
 >>> sorted(f.name for f in dataclasses.fields(TD3Config) if kind_of(f) == METHOD)
-['clusters', 'jsrl_curriculum', 'jsrl_horizon', 'jsrl_stages', 'jsrl_teacher_samples', 'jsrl_tolerance', 'mix_from', 'mix_to', 'phase_steps', 'truncate']
+['clusters', 'jsrl_curriculum', 'jsrl_horizon', 'jsrl_stages', 'jsrl_teacher_samples', 'jsrl_tolerance', 'mix_from', 'mix_to', 'phase_steps', 'stall_window', 'truncate']
 >>> check_settings(TD3Config, "td3", {"learning_starts": 0.0, "seed": 3e0})
 {'learning_starts': 0, 'seed': 3}
 >>> check_settings(TD3Config, "td3", {"batch_size": 0})
@@ -93,8 +93,8 @@ class RunConfig:
     total_timesteps: int = setting(1_000_000, kind=LENGTH, extendable=True)
     """total environment steps"""
     method: str = setting("baseline", kind=IDENTITY)
-    """baseline, baseline+stt, srl, srl-paper, srl+sc, srl+stt, s3rl, s3rl+mix (those with srl
-    or s3rl need snapshots) or jsrl (needs a teacher)"""
+    """baseline, baseline+stt, srl, srl-paper, srl+sc, srl+stt, s3rl, s3rl+mix, s3rl+stall
+    (those with srl or s3rl need snapshots) or jsrl (needs a teacher)"""
     clusters: int = setting(6, kind=METHOD, tag="K")
     """K, the number of value clusters of Status Classification"""
     truncate: int = setting(100, kind=METHOD, tag="T")
@@ -106,6 +106,9 @@ class RunConfig:
     """s3rl+mix: the chance that a reset at the phase's start is a plain one (not a snapshot)"""
     mix_to: float = setting(1.0, kind=METHOD, tag="to", bounds=(0.0, 1.0))
     """s3rl+mix: the same chance at the phase's end (linear in between; equal: a constant)"""
+    stall_window: int = setting(5, kind=METHOD, tag="window")
+    """s3rl+stall: plain episodes in each of the two means compared after every plain episode
+    of the phase; snapshot starts follow one whose mean is not higher than the one before"""
     jsrl_horizon: int = setting(0, kind=METHOD, minimum=0, tag="h")
     """jsrl: the teacher's roll-in at the start of the curriculum (0: half the env's time limit)"""
     jsrl_stages: int = setting(10, kind=METHOD, tag="stages")

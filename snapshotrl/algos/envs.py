@@ -30,7 +30,11 @@ def make_train_env(
     """
     env = make_env(config.env_id, config.env_kwargs)
     settings = method_settings(
-        config.method, config.clusters, config.truncate, (config.mix_from, config.mix_to)
+        config.method,
+        config.clusters,
+        config.truncate,
+        (config.mix_from, config.mix_to),
+        config.stall_window,
     )
     if settings is None:
         return env
@@ -58,6 +62,7 @@ def make_train_env(
         seed=config.seed,
         fresh_time_limit=settings.get("fresh_time_limit", False),
         plain_reset_prob=settings.get("plain_reset_prob", 0.0),
+        stall_window=settings.get("stall_window"),
     )
 
 

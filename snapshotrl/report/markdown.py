@@ -561,7 +561,9 @@ def _phase_end_table(
     ]
 
 
-MIXED, MIXED_AGAINST = "s3rl+mix", "s3rl"  # mixed starts, and the method they change
+# The methods that mix plain starts into the phase (a chance, or on the student's stalls),
+# and the method they change.
+MIXED, MIXED_AGAINST = ("s3rl+mix", "s3rl+stall"), "s3rl"
 
 
 def _per_run(
@@ -574,10 +576,10 @@ def _per_run(
 
 
 def _mixed_starts_table(scores: Scores, baseline: str) -> list[str]:
-    """Each s3rl+mix variant against the two things mixing plain starts into the phase is for:
-    no dip where the phase ends (at least the baseline's score there) and at the end at least
-    s3rl's final score; per env, and over the envs all three have runs on."""
-    mixed = [v for v in scores.ordered() if scores.variants[v].method == MIXED]
+    """Each s3rl+mix and s3rl+stall variant against the two things plain starts in the phase are
+    for: no dip where the phase ends (at least the baseline's score there) and at the end at
+    least s3rl's final score; per env, and over the envs all three have runs on."""
+    mixed = [v for v in scores.ordered() if scores.variants[v].method in MIXED]
     reference = scores.untagged([MIXED_AGAINST])
     if not mixed or not reference:
         return []
@@ -605,7 +607,8 @@ def _mixed_starts_table(scores: Scores, baseline: str) -> list[str]:
     return [
         "### Mixed starts against their two targets",
         "",
-        f"Plain starts are mixed into the snapshot phase (`{MIXED}`) to remove the dip that the "
+        f"Plain starts are mixed into the snapshot phase (`{MIXED[0]}` by a chance, `{MIXED[1]}` "
+        f"whenever the student's plain returns stop rising) to remove the dip that the "
         f"phase's snapshot starts cost by its end without losing what they bring at the end. So each "
         f"variant is held to two numbers: its normalised score where its phase ends against "
         f"{baseline}'s (as in the table above), and its final score against {reference}'s. "

@@ -26,6 +26,7 @@ HEADLINE = (
     "baseline",
     "s3rl",
     "s3rl+mix",
+    "s3rl+stall",
     "jsrl",
     "srl",
 )  # the untagged methods of the main figures, in this order

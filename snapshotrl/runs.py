@@ -12,7 +12,8 @@ runs through this module::
         checkpoint.pt     everything needed to resume exactly (algos/checkpoint.py)
         model.pt          the model at the last step; best_model.pt: at its best evaluation
         models/           with keep_models: model_<step>.pt, the model of those evaluations
-        done.json         written last, when the run got to its total_timesteps
+        done.json         written last, when the run got to its total_timesteps (and, for
+                          a SnapshotReset method, how its phase's steps went)
         tb/               TensorBoard scalars
         .lock             held while a process trains here
 
@@ -219,11 +220,18 @@ class RunDir:
             record.setdefault("resumed_with", []).append(now)
         write_atomic(self.versions, json.dumps(record, indent=2))
 
-    def mark_done(self, steps: int, total_timesteps: int) -> None:
-        """Written last by a run that got to its end."""
-        write_atomic(
-            self.done, json.dumps({"steps": int(steps), "total_timesteps": int(total_timesteps)})
-        )
+    def mark_done(self, steps: int, total_timesteps: int, phase: dict | None = None) -> None:
+        """Written last by a run that got to its end; a run with a phase (a SnapshotReset
+        method) adds how its phase's steps went (``phase``: SnapshotReset.phase_split)."""
+        done = {"steps": int(steps), "total_timesteps": int(total_timesteps)}
+        write_atomic(self.done, json.dumps(done | ({"phase": phase} if phase else {})))
+
+    def phase_split(self) -> dict[str, int] | None:
+        """What ``done.json`` says of the phase's snapshot and plain starts and their steps;
+        None for runs without a phase, unfinished ones, and runs made before it was recorded."""
+        done = _read_json(self.done) if self.done.exists() else None
+        phase = (done or {}).get("phase")
+        return phase if isinstance(phase, dict) else None
 
     def mark_going_on(self) -> None:
         """A run that goes on (resumed, extended) is not finished until it gets to its new end."""

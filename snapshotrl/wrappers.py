@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple, SupportsFloat
 
 import gymnasium as gym
@@ -138,6 +138,26 @@ class EpisodeStart(NamedTuple):
     step: int  # steps taken through the wrapper before this episode
     snapshot: int  # dataset index it was restored from; -1 for a plain reset
     cluster: int  # its value cluster; -1 for a plain reset or uniform sampling
+
+
+def phase_split(starts: Sequence[EpisodeStart], phase_steps: int, total_steps: int) -> dict:
+    """How the phase's steps went: the episodes that started in it from a snapshot and with a
+    plain reset, and the steps each kind took before the phase ended (``total_steps``: the
+    steps taken so far, so a phase still on counts up to now).
+
+    >>> starts = [EpisodeStart(0, -1, -1), EpisodeStart(30, 4, 1), EpisodeStart(40, -1, -1)]
+    >>> phase_split(starts, phase_steps=50, total_steps=80)
+    {'snapshot_starts': 1, 'plain_starts': 2, 'snapshot_steps': 10, 'plain_steps': 40}
+    """
+    split = {"snapshot_starts": 0, "plain_starts": 0, "snapshot_steps": 0, "plain_steps": 0}
+    end = min(int(phase_steps), int(total_steps))
+    for start, after in zip(starts, [*starts[1:], None]):
+        if start.step >= end:
+            break
+        kind = "plain" if start.snapshot == -1 else "snapshot"
+        split[f"{kind}_starts"] += 1
+        split[f"{kind}_steps"] += min(end if after is None else after.step, end) - start.step
+    return split
 
 
 class PhaseEpisode:
@@ -454,6 +474,11 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def in_phase(self) -> bool:
         """Whether the snapshot phase is still on (``total_steps < phase_steps``)."""
         return self.total_steps < self.phase_steps
+
+    def phase_split(self) -> dict[str, int]:
+        """The phase's episodes and steps so far, from a snapshot and plain: see
+        :func:`phase_split`. What a run of a snapshot method records in its ``done.json``."""
+        return phase_split(self.starts, self.phase_steps, self.total_steps)
 
     @property
     def in_phase_episode(self) -> bool:

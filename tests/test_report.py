@@ -112,6 +112,7 @@ def write_run(
     sources=None,
     total=200_000,
     teacher_steps=None,
+    phase=None,
 ):
     name = f"{env}__td3__{method}__seed{seed}" + (f"__{tag}" if tag else "")
     run_dir = root / name
@@ -143,7 +144,8 @@ def write_run(
     if sources is not None:
         (run_dir / "sources.json").write_text(json.dumps(sources))
     if len(curve) == len(STEPS):  # it got to its end
-        (run_dir / "done.json").write_text(json.dumps({"steps": total, "total_timesteps": total}))
+        done = {"steps": total, "total_timesteps": total} | ({"phase": phase} if phase else {})
+        (run_dir / "done.json").write_text(json.dumps(done))
 
 
 @pytest.fixture(scope="module")
@@ -722,7 +724,11 @@ def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_t
             dip = np.where(STEPS <= 50_000, 0.0, 0.9 * np.minimum((STEPS - 50_000) / 100_000, 1))
             write_run(root, env, "s3rl", seed, dip + lift + noise)
             mixed = np.where(STEPS <= 50_000, rising, 0.8 * np.minimum(STEPS / 150_000, 1))
-            write_run(root, env, "s3rl+mix", seed, mixed + lift + noise, config={"mix_from": 0.0})
+            split = {"snapshot_starts": 3 * seed, "plain_starts": 2, "snapshot_steps": 10 * seed}
+            split["plain_steps"] = 50_000 - split["snapshot_steps"]
+            mixed_run = mixed + lift + noise
+            phase = split if env == "Hopper-v4" else None  # recorded by the runs of one env
+            write_run(root, env, "s3rl+mix", seed, mixed_run, config={"mix_from": 0.0}, phase=phase)
         write_run(root, "Hopper-v4", "s3rl+stall", seed, rising + 0.3 + noise)  # one env only
     refs = tmp_path / "refs.json"
     refs.write_text(json.dumps(REFERENCES))
@@ -730,7 +736,8 @@ def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_t
     argv = ["report", str(root), "--out", str(out), "--reps", "200", "--references", str(refs)]
     assert main([*argv, "--no-paper"]) == 0
     text = (out / "report.md").read_text()
-    table = text[text.index("### Mixed starts against their two targets") :].splitlines()
+    mixed_section = text.index("### Mixed starts against their two targets")
+    table = text[mixed_section : text.index("**Where the phase's steps went.**")].splitlines()
     rows = {x.split(" | ")[1]: x for x in table if x.startswith("| s3rl+mix |")}
     assert set(rows) == {"Hopper-v4", "Walker2d-v4", "mean of 2 envs"}
     at_end = report.score_at(STEPS, rising, 50_000)  # the same for both: no dip
@@ -745,8 +752,15 @@ def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_t
     # s3rl+stall, snapshot starts on the student's stalls, is held to the same two numbers
     (stall,) = [x for x in table if x.startswith("| s3rl+stall |")]
     assert stall.split(" | ")[1] == "Hopper-v4" and "**higher**" in stall.split(" | ")[5]
+    # where the phase's steps went: from the runs that recorded it, Hopper's
+    split = text[text.index("**Where the phase's steps went.**") :].splitlines()
+    (row,) = [x for x in split if x.startswith("| s3rl+mix |")]
+    # snapshot steps 10, 20, 30 of 50,000; starts 3/5, 6/8, 9/11
+    starts = np.mean([3 / 5, 6 / 8, 9 / 11])
+    assert row == f"| s3rl+mix | Hopper-v4 | 0% (0% to 0%) | {starts:.0%} | 3 of 3 |"
     # a report without s3rl+mix or s3rl+stall runs has no such section
     for run in [*root.glob("*s3rl+mix*"), *root.glob("*s3rl+stall*")]:
         shutil.rmtree(run)
     assert main([*argv, "--no-paper"]) == 0
     assert "### Mixed starts" not in (out / "report.md").read_text()
+    assert "Where the phase's steps went" not in (out / "report.md").read_text()

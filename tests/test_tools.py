@@ -100,3 +100,42 @@ def test_halfcheetah_posture_tells_upright_from_on_its_back(tmp_path, capsys):
     assert ret > 4000 and cosine > 0.9 and back == 0.0
     assert tool.main([str(teacher), "--episodes", "1"]) == 0
     assert "HalfCheetah-v4-ppo.pt" in capsys.readouterr().out
+
+
+def test_phase_split_gives_old_runs_the_record_a_new_run_writes(tmp_path, capsys):
+    """A finished s3rl+mix run writes its phase split in done.json; the same run in a results
+    folder without it (as runs made before it was recorded) gets the same split from the run's
+    checkpoint. Another run of the same name (other evaluations) is left alone."""
+    import json
+    import shutil
+
+    import snapshotrl
+    from snapshotrl.algos.td3 import TD3Config, train
+
+    runs, results = tmp_path / "runs", tmp_path / "results"
+    ds = snapshotrl.collect(
+        "Hopper-v4", lambda obs: np.zeros(3), episodes=2, every=5, seed=0, value_fn=lambda o: 0.0
+    )
+    settings = dict(
+        env_id="Hopper-v4", method="s3rl+mix", mix_from=0.5, mix_to=0.5, clusters=1, truncate=10,
+        total_timesteps=300, learning_starts=100, batch_size=16, eval_every=150, eval_episodes=1,
+        phase_steps=200, progress=False, threads=1,
+    )  # fmt: skip
+    train(TD3Config(**settings, out=str(runs / "a")), ds)
+    train(TD3Config(**settings, seed=2, out=str(runs / "b")), ds)
+    new = json.loads((runs / "a" / "done.json").read_text())["phase"]
+    assert new["snapshot_starts"] > 0 and new["plain_starts"] > 0
+    assert new["snapshot_steps"] + new["plain_steps"] == 200
+    for name, source in (("a", "a"), ("b", "a")):  # results/b holds a's evaluations: not b
+        kept = results / name
+        kept.mkdir(parents=True)
+        for f in ("config.json", "evaluations.csv"):
+            shutil.copy(runs / source / f, kept / f)
+        (kept / "done.json").write_text(json.dumps({"steps": 300, "total_timesteps": 300}))
+    tool = _tool("phase_split")
+    assert tool.main(runs, results) == 0
+    assert json.loads((results / "a" / "done.json").read_text())["phase"] == new
+    assert "phase" not in json.loads((results / "b" / "done.json").read_text())
+    assert capsys.readouterr().out.splitlines()[-1] == "1 runs given their phase split"
+    assert tool.main(runs, results) == 0  # once only
+    assert capsys.readouterr().out.splitlines()[-1] == "0 runs given their phase split"

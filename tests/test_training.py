@@ -65,6 +65,18 @@ def test_every_method_runs_and_writes_its_files(tmp_path, teacher_data, method):
     config = json.loads((run_dir / "config.json").read_text())
     assert config["method"] == method and config["algorithm"] == "td3"
     assert json.loads((run_dir / "versions.json").read_text())["mujoco"]
+    # done.json: how the phase's 450 steps went, for the methods that start episodes their way
+    phase = json.loads((run_dir / "done.json").read_text()).get("phase")
+    if method in ("baseline", "jsrl"):
+        assert phase is None
+    else:
+        assert phase["snapshot_steps"] + phase["plain_steps"] == 450
+        if method == "baseline+stt":
+            assert phase["snapshot_starts"] == 0
+        elif method in ("s3rl+mix", "s3rl+stall"):
+            assert phase["plain_starts"] > 0 and phase["snapshot_starts"] > 0
+        else:
+            assert phase["plain_starts"] == 0
 
 
 PPO_TINY = {"num_steps": 150, "num_minibatches": 5, "update_epochs": 2}

@@ -27,9 +27,11 @@ import torch
 import snapshotrl
 from snapshotrl.errors import MissingDependencyError, RunStopped
 from snapshotrl.runs import RunDir, cpu_model, refuse_resume
+from snapshotrl.wrappers import SnapshotReset
 
 from .checkpoint import Checkpointer, save_atomic
 from .config import record
+from .envs import method_wrapper
 
 
 def versions() -> dict[str, str]:
@@ -312,7 +314,9 @@ def finish_run(
     evaluations(step, wall_time, final=True)
     checkpointer.save(step, wall_time, env, obs)
     save_atomic(model, files.dir.model)
-    files.dir.mark_done(step, files.total_timesteps)
+    wrapper = method_wrapper(env)
+    phase = wrapper.phase_split() if isinstance(wrapper, SnapshotReset) else None
+    files.dir.mark_done(step, files.total_timesteps, phase)
     for closable in (progress, evaluations, files, env):
         closable.close()
     return files.dir.model

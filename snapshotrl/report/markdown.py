@@ -238,6 +238,7 @@ def algo_section(
         + _observations(scores, comparisons, baseline, reps)
         + _phase_end_table(scores, comparisons, baseline)
         + _mixed_starts_table(scores, baseline)
+        + _phase_split_table(scores)
     )
     shown = aggregate_variants(scores, baseline)[0]
     if len(shown) > 1 and paper and scores.algo in paper_curves():
@@ -619,6 +620,46 @@ def _mixed_starts_table(scores: Scores, baseline: str) -> list[str]:
         f"| variant | env | phase ends | by then | {baseline} | difference | runs | final | "
         f"{reference} | difference | runs |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
+        *rows,
+        "",
+    ]
+
+
+def _phase_split_table(scores: Scores) -> list[str]:
+    """How the phase's steps went between snapshot and plain starts, for the variants that mix
+    the two (and s3rl's, all from snapshots, beside them), from the runs that recorded it."""
+    rows = []
+    for variant in scores.ordered():
+        if scores.variants[variant].method not in (*MIXED, MIXED_AGAINST):
+            continue
+        for env, runs in sorted(scores.runs[variant].items()):
+            split = [
+                r.phase
+                for r in runs
+                if r.phase and r.phase["snapshot_steps"] + r.phase["plain_steps"]
+            ]
+            if not split:
+                continue
+            share = np.array(
+                [p["snapshot_steps"] / (p["snapshot_steps"] + p["plain_steps"]) for p in split]
+            )
+            starts = np.array(
+                [p["snapshot_starts"] / (p["snapshot_starts"] + p["plain_starts"]) for p in split]
+            )
+            rows.append(
+                f"| {variant} | {env} | {share.mean():.0%} ({share.min():.0%} to "
+                f"{share.max():.0%}) | {starts.mean():.0%} | {len(split)} of {len(runs)} |"
+            )
+    if not rows or all(f"| {MIXED_AGAINST} |" in row for row in rows):
+        return []
+    return [
+        "**Where the phase's steps went.** The share of the phase's steps taken in episodes "
+        "that started from a snapshot (mean over runs, and their range), and the share of the "
+        "phase's episodes that did; a plain episode is as long as the env lets it be, a "
+        "snapshot one at most T steps. From the runs whose `done.json` records it.",
+        "",
+        "| variant | env | snapshot steps | snapshot starts | runs |",
+        "|---|---|---|---|---|",
         *rows,
         "",
     ]

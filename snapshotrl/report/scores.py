@@ -86,6 +86,8 @@ class Run:
     # The teacher's env steps by each evaluation: online (jsrl's roll-ins) plus its collection
     # episodes before training (the snapshot methods'); None where not known.
     teacher_steps: np.ndarray | None = None
+    # How its phase's steps went (done.json; RunDir.phase_split); None where not recorded.
+    phase: dict[str, int] | None = None
 
     # What tells it from the other runs of its method (find_runs sets it; by default: nothing).
     kind: Variant | None = None
@@ -151,6 +153,7 @@ def _read_run(run_dir: RunDir, config: dict[str, Any]) -> tuple[Run, dict[str, t
         sources,
         run_dir.finished(),
         teacher_steps=teacher_steps,
+        phase=run_dir.phase_split(),
     )
     return run, _settings_of_parts(config["algorithm"], settings, teacher, snapshots)
 

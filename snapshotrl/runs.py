@@ -228,7 +228,8 @@ class RunDir:
 
     def phase_split(self) -> dict[str, int] | None:
         """What ``done.json`` says of the phase's snapshot and plain starts and their steps;
-        None for runs without a phase, unfinished ones, and runs made before it was recorded."""
+        None for runs without a phase, runs without a ``done.json`` (unfinished, or going on:
+        see mark_going_on), and runs made before it was recorded."""
         done = _read_json(self.done) if self.done.exists() else None
         phase = (done or {}).get("phase")
         return phase if isinstance(phase, dict) else None

@@ -321,9 +321,11 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
       paper, adaptive). During the phase resets are plain (real episodes, as with mixing)
       while the student's plain returns are still rising, and snapshot starts for about as
       many steps as a plain episode after one that shows a stall: see :class:`StallGate`.
-    * **Weaning.** Steps taken through this wrapper are counted; the episode running when the
-      count reaches ``phase_steps`` is truncated at that step, and from then on the wrapper is
-      transparent: plain resets, the env's own time limit, nothing else changed.
+    * **Weaning.** Steps taken through this wrapper are counted; a phase episode (from a
+      snapshot, or cut by STT) running when the count reaches ``phase_steps`` is truncated at
+      that step (a plain start of the phase, a real episode, runs to its own end), and from
+      then on the wrapper is transparent: plain resets, the env's own time limit, nothing
+      else changed.
       ``phase_steps=0`` makes it transparent from the start.
     * **Separate statistics.** An episode that starts during the phase (from a snapshot, or
       a plain start cut by STT in ``baseline+stt``) is not a real episode: when it ends, its
@@ -409,10 +411,13 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
             )
         self.stall_window = stall_window
         self._gate = None if stall_window is None else StallGate(stall_window)
-        if self._gate is not None and (dataset is None or self._mixing):
+        if self._gate is not None and dataset is None:
             raise ValueError(
-                "stall_window chooses between plain and snapshot starts by the student's progress: "
-                "give a dataset, and no plain_reset_prob"
+                "stall_window chooses between plain and snapshot starts: give a dataset"
+            )
+        if self._gate is not None and self._mixing:
+            raise ValueError(
+                "stall_window and plain_reset_prob are two ways to choose plain starts: give one"
             )
         self._plain_in_phase = False  # the running episode is a plain start of the phase
         self.phase_steps = int(phase_steps)
@@ -560,7 +565,7 @@ class SnapshotReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.total_steps += 1
         self._episode.step(reward)
-        if self._gate is not None:
+        if self._gate is not None and self.total_steps <= self.phase_steps:
             if self._phase_episode:
                 self._gate.snapshot_step()
             elif self._plain_in_phase and (terminated or truncated):

@@ -724,11 +724,22 @@ def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_t
             dip = np.where(STEPS <= 50_000, 0.0, 0.9 * np.minimum((STEPS - 50_000) / 100_000, 1))
             write_run(root, env, "s3rl", seed, dip + lift + noise)
             mixed = np.where(STEPS <= 50_000, rising, 0.8 * np.minimum(STEPS / 150_000, 1))
-            split = {"snapshot_starts": 3 * seed, "plain_starts": 2, "snapshot_steps": 10 * seed}
+            split = {
+                "snapshot_starts": 3 * seed,
+                "plain_starts": 2,
+                "snapshot_steps": 10_000 * seed,
+            }
             split["plain_steps"] = 50_000 - split["snapshot_steps"]
             mixed_run = mixed + lift + noise
             phase = split if env == "Hopper-v4" else None  # recorded by the runs of one env
             write_run(root, env, "s3rl+mix", seed, mixed_run, config={"mix_from": 0.0}, phase=phase)
+            all_snapshots = {"snapshot_starts": 500, "plain_starts": 0, "snapshot_steps": 50_000}
+            all_snapshots["plain_steps"] = 0
+            s3rl_run = root / f"{env}__td3__s3rl__seed{seed}" / "done.json"
+            if env == "Hopper-v4":
+                s3rl_run.write_text(
+                    json.dumps(json.loads(s3rl_run.read_text()) | {"phase": all_snapshots})
+                )
         write_run(root, "Hopper-v4", "s3rl+stall", seed, rising + 0.3 + noise)  # one env only
     refs = tmp_path / "refs.json"
     refs.write_text(json.dumps(REFERENCES))
@@ -755,12 +766,13 @@ def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_t
     # where the phase's steps went: from the runs that recorded it, Hopper's
     split = text[text.index("**Where the phase's steps went.**") :].splitlines()
     (row,) = [x for x in split if x.startswith("| s3rl+mix |")]
-    # snapshot steps 10, 20, 30 of 50,000; starts 3/5, 6/8, 9/11
+    # snapshot steps 10k, 20k, 30k of 50,000; starts 3/5, 6/8, 9/11
     starts = np.mean([3 / 5, 6 / 8, 9 / 11])
-    assert row == f"| s3rl+mix | Hopper-v4 | 0% (0% to 0%) | {starts:.0%} | 3 of 3 |"
+    assert row == f"| s3rl+mix | Hopper-v4 | 40% (20% to 60%) | {starts:.0%} | 3 of 3 |"
+    assert "| s3rl | Hopper-v4 | 100% (100% to 100%) | 100% | 3 of 3 |" in split
     # a report without s3rl+mix or s3rl+stall runs has no such section
     for run in [*root.glob("*s3rl+mix*"), *root.glob("*s3rl+stall*")]:
         shutil.rmtree(run)
     assert main([*argv, "--no-paper"]) == 0
     assert "### Mixed starts" not in (out / "report.md").read_text()
-    assert "Where the phase's steps went" not in (out / "report.md").read_text()
+    assert "Where the phase's steps went" not in (out / "report.md").read_text()  # s3rl's alone

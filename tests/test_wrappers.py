@@ -364,12 +364,12 @@ class ScriptedReturns(gym.Wrapper):
 snapshotrl.register_stateless_wrapper(ScriptedReturns)
 
 
-def stall_run(returns, window=3, steps=6000, phase_steps=5000, state_at=None):
-    """Pendulum (200 steps an episode, never terminated), T=20, s3rl+stall; the k-th plain
-    episode returns ``returns[k]``. The kinds of start in order, "p" or "s", and the wrapper
-    (or, with ``state_at``, its state after that many steps)."""
-    ds = collect("Pendulum-v1", episodes=2, every=10)
-    scripted = ScriptedReturns(gym.make("Pendulum-v1"), returns)
+def stall_run(returns, window=3, steps=6000, phase_steps=5000, state_at=None, length=200):
+    """Pendulum (``length`` steps an episode, never terminated), T=20, s3rl+stall; the k-th
+    plain episode returns ``returns[k]``. The kinds of start in order, "p" or "s", and the
+    wrapper (or, with ``state_at``, its state after that many steps)."""
+    ds = collect("Pendulum-v1", episodes=2, every=10, max_episode_steps=length)
+    scripted = ScriptedReturns(gym.make("Pendulum-v1", max_episode_steps=length), returns)
     env = SnapshotReset(
         scripted, ds, truncate=20, phase_steps=phase_steps, stall_window=window, seed=1
     )
@@ -407,6 +407,22 @@ def test_after_a_stall_come_snapshot_starts_for_the_plain_episodes_steps():
     assert in_phase == "p" * 11 + ("s" * 10 + "p") * ((5000 - 11 * 200) // 400)
     after = [k for k, s in zip(kinds, env.starts) if s.step >= 5000]
     assert after and set(after) == {"p"}
+
+
+def test_the_snapshot_episode_that_spends_a_stalls_steps_goes_on_to_its_end():
+    """Flat returns, 150-step plain episodes, T=20: the first check (after 6) is a stall, and
+    every plain episode is followed by 8 snapshot episodes (160 steps: the 8th starts with 10
+    of the 150 left and runs its 20), until the phase ends in the middle of a stall."""
+    kinds, env = stall_run(returns=[5.0] * 100, length=150)
+    in_phase = "".join(k for k, s in zip(kinds, env.starts) if s.step < 5000)
+    cycles = (5000 - 6 * 150) // (160 + 150)
+    assert in_phase == "p" * 6 + ("s" * 8 + "p") * cycles + "s" * 4  # 4930 + 4 x 20 > 5000
+    assert env.phase_split() == {
+        "snapshot_starts": 8 * cycles + 4,
+        "plain_starts": 6 + cycles,
+        "snapshot_steps": 160 * cycles + 70,  # the last one cut at 5,000 by the phase's end
+        "plain_steps": 150 * (6 + cycles),
+    }
 
 
 def test_a_stall_after_a_short_plain_episode_gives_at_least_one_snapshot_episode():
@@ -469,7 +485,7 @@ def test_vector_envs_watch_their_own_plain_episodes_for_stalls(hopper_ds):
         for _ in range(1500):
             envs.step(envs.action_space.sample())
         for starts, gate in zip(vector_starts(envs), envs.get_attr("_gate")):
-            assert starts[0].snapshot == -1  # plain until 4 plain episodes have ended
+            assert all(s.snapshot == -1 for s in starts[:4])  # until 4 plain episodes ended
             plain = [s for s in starts if s.snapshot == -1]
             assert len(plain) >= 4 and len(plain) < len(starts)  # random play stalls
             assert gate.returns and len(gate.returns) <= 4

@@ -628,7 +628,7 @@ def _mixed_starts_table(scores: Scores, baseline: str) -> list[str]:
 def _phase_split_table(scores: Scores) -> list[str]:
     """How the phase's steps went between snapshot and plain starts, for the variants that mix
     the two (and s3rl's, all from snapshots, beside them), from the runs that recorded it."""
-    rows = []
+    rows, mixed = [], False
     for variant in scores.ordered():
         if scores.variants[variant].method not in (*MIXED, MIXED_AGAINST):
             continue
@@ -646,11 +646,12 @@ def _phase_split_table(scores: Scores) -> list[str]:
             starts = np.array(
                 [p["snapshot_starts"] / (p["snapshot_starts"] + p["plain_starts"]) for p in split]
             )
+            mixed |= scores.variants[variant].method in MIXED
             rows.append(
                 f"| {variant} | {env} | {share.mean():.0%} ({share.min():.0%} to "
                 f"{share.max():.0%}) | {starts.mean():.0%} | {len(split)} of {len(runs)} |"
             )
-    if not rows or all(f"| {MIXED_AGAINST} |" in row for row in rows):
+    if not mixed:  # s3rl's alone: all its steps are from snapshots
         return []
     return [
         "**Where the phase's steps went.** The share of the phase's steps taken in episodes "

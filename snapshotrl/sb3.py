@@ -45,7 +45,8 @@ def make_vec_env(
         env_id: an env id, or a function that builds the env.
         vec_env_cls: ``DummyVecEnv`` (the default) or ``SubprocVecEnv``.
         monitor_dir: where SB3's ``Monitor`` writes its CSV files (none by default).
-        snapshot_reset_kwargs: ``clusters``, ``truncate``, as for :class:`SnapshotReset`.
+        snapshot_reset_kwargs: ``clusters``, ``truncate``, ``plain_reset_prob``,
+            ``stall_window``, as for :class:`SnapshotReset`.
     """
     try:
         from stable_baselines3.common.monitor import Monitor

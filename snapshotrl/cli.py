@@ -155,9 +155,9 @@ def _parser() -> argparse.ArgumentParser:
         metavar="WHEN",
         help="a time to be done by (+3h, +90m, HH:MM, or 2026-12-20 18:00), as a job with a "
         "wall-clock limit has: a run starts only when a core is free and its estimate (from the "
-        "finished runs of its algorithm and env in out, +10%%) says it ends by then; the rest, "
-        "and runs with nothing to estimate them from, are left for a later sweep. Nothing is "
-        "stopped at WHEN",
+        "finished runs of its algorithm and env in out, +10%%) says it ends by then, or when "
+        "there is nothing to estimate it from; the rest are left for a later sweep. A run still "
+        "going at WHEN stops there with a checkpoint, and the next sweep resumes it",
     )
     _add_trust_pickle(sweep)
     sweep.add_argument(
@@ -400,10 +400,13 @@ def _sweep(args: argparse.Namespace) -> int:
         grid,
         load_sweep,
         local_cores,
+        no_estimate,
         plan_line,
         plan_until,
         preflight,
         run_sweep,
+        seconds_left,
+        seconds_per_step,
         status,
     )
 
@@ -447,15 +450,19 @@ def _sweep(args: argparse.Namespace) -> int:
         if args.until is not None:
             planned = plan_until(startable, out, cores, args.until)
         plan = {cell.name: (start, why) for cell, start, why in planned}
+        per_step = seconds_per_step(out) if planned else {}
         for cell in cells:
             line = f"{states[cell.name]:8} {cell.name}"
             if cell.name in problems:
                 line += f"  (cannot start: {problems[cell.name]})"
             elif cell.name in plan:
                 start, why = plan[cell.name]
-                line += (
-                    f"  (left for later: {why})" if why else f"  (starts about {clock_text(start)})"
-                )
+                if why:
+                    line += f"  (left for later: {why})"
+                elif seconds_left(cell, out, per_step) is None:
+                    line += f"  (starts about {clock_text(start)}; {no_estimate(cell, out, args.until)})"
+                else:
+                    line += f"  (starts about {clock_text(start)})"
             print(line)
         refused = len(problems)
         print(f"{len(cells)} runs in {out}" + (f", {refused} of them refused" if refused else ""))

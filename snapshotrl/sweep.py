@@ -601,8 +601,7 @@ def time_estimate(
 
 
 # --until starts a run only if its estimate times this fits: runs of one kind on one processor
-# differ by a few percent, and a run cut off at the deadline loses what it did since its last
-# checkpoint.
+# differ by a few percent, and a run still going at the deadline is stopped there, half done.
 UNTIL_MARGIN = 1.1
 
 
@@ -664,13 +663,13 @@ def too_late(
 ) -> str | None:
     """Why the cell's run, started at ``start`` and taking ``seconds`` (:func:`seconds_left`;
     None: unknown) times ``slower`` (today's :func:`pace`, at least 1), would not end by
-    ``until``, :data:`UNTIL_MARGIN` included; None if it would. The one rule of ``--until``, for
-    the sweep and its dry run alike."""
-    if seconds is None:
-        return (
-            f"no finished {cell.algo} {cell.settings['env_id']} run on this processor in {out} "
-            "to estimate its time from (run one without --until)"
-        )
+    ``until``, :data:`UNTIL_MARGIN` included; None if it would, or if there is no estimate
+    (such a run starts, and is stopped at ``until`` with a checkpoint if it is not through). The
+    one rule of ``--until``, for the sweep and its dry run alike."""
+    if seconds is None:  # nothing to go by: it starts, and the deadline stops it if need be
+        if start < until:
+            return None
+        return f"no time left before {clock_text(until)}, and no finished run to estimate it from"
     if start + UNTIL_MARGIN * seconds * slower > until:
         at = f" at today's pace, {slower:.2f}x the history's" if slower > 1 else ""
         return (
@@ -679,6 +678,15 @@ def too_late(
             + clock_text(until)
         )
     return None
+
+
+def no_estimate(cell: Cell, out: str | os.PathLike, until: float) -> str:
+    """What ``--until`` says of a run it starts with nothing to estimate its time from."""
+    return (
+        f"no finished {cell.algo} {cell.settings['env_id']} run on this processor in {out} to "
+        f"estimate its time from: if it is not through by {clock_text(until)}, it stops there "
+        "with a checkpoint"
+    )
 
 
 def plan_until(
@@ -690,8 +698,9 @@ def plan_until(
 ) -> list[tuple[Cell, float | None, str | None]]:
     """What ``--until`` would do with the cells still to run, ``slots`` at a time in their
     order: each cell starts when a slot is free, if it would end in time (:func:`too_late`),
-    and is left for a later sweep if not. ``(cell, start, None)`` for one that starts,
-    ``(cell, None, why)`` for one left for later."""
+    and is left for a later sweep if not; one with no estimate starts and holds its slot to
+    ``until``. ``(cell, start, None)`` for one that starts, ``(cell, None, why)`` for one left
+    for later."""
     per_step = seconds_per_step(out)
     free = [time.time() if now is None else now] * max(slots, 1)  # when each slot is next free
     plan: list[tuple[Cell, float | None, str | None]] = []
@@ -702,7 +711,7 @@ def plan_until(
             plan.append((cell, None, why))
             continue
         plan.append((cell, free[slot], None))
-        free[slot] += seconds
+        free[slot] = until if seconds is None else free[slot] + seconds  # unknown: to the end
     return plan
 
 
@@ -799,21 +808,33 @@ def _snapshots_problem(path: str, env_id: str, env_kwargs: dict[str, Any]) -> st
     return None
 
 
-def run_cell(cell: Cell, out: str) -> dict[str, Any]:
-    """Run (or resume) one cell in this process; a failure is returned, not raised."""
+def run_cell(cell: Cell, out: str, until: float | None = None) -> dict[str, Any]:
+    """Run (or resume) one cell in this process; a failure is returned, not raised. With
+    ``until`` (seconds since the epoch) the run stops then, with a checkpoint, if it is not
+    through (``"status": "stopped"``, and the step), as ``train --until`` does."""
+    from .algos.run_files import stopping
+    from .errors import RunStopped
     from .experiment import run
 
     started = time.time()
     try:
-        run(
-            cell.algo,
-            dict(cell.settings),
-            teacher=cell.teacher,
-            snapshots=cell.snapshots,
-            out=out,
-            resume=True,
-            tag=cell.tag,
-        )
+        with stopping(until) if until is not None else contextlib.nullcontext():
+            run(
+                cell.algo,
+                dict(cell.settings),
+                teacher=cell.teacher,
+                snapshots=cell.snapshots,
+                out=out,
+                resume=True,
+                tag=cell.tag,
+            )
+    except RunStopped as stopped:
+        return {
+            "name": cell.name,
+            "status": "stopped",
+            "step": stopped.step,
+            "seconds": time.time() - started,
+        }
     except BaseException as error:  # noqa: BLE001 -- one failing run must not stop the sweep
         if isinstance(error, KeyboardInterrupt):
             raise
@@ -856,8 +877,10 @@ def run_sweep(
 
     ``until`` (seconds since the epoch, :func:`parse_until`): a time to be done by, as a job
     with a wall-clock limit has. Runs are then started one per free core, in order, each only
-    if its estimate (:func:`seconds_left`, with :data:`UNTIL_MARGIN`) says it ends by then; the
-    others are left for a later sweep (``SweepResult.later``), which finds them still to run.
+    if its estimate (:func:`seconds_left`, with :data:`UNTIL_MARGIN`) says it ends by then, or
+    if there is nothing to estimate it from; the others are left for a later sweep
+    (``SweepResult.later``), which finds them still to run. A run still going at ``until``
+    stops there with a checkpoint, and is left for later too: the next sweep resumes it.
     """
     try:
         import ray
@@ -964,7 +987,9 @@ def run_sweep(
             if until is not None and leave_for_later(cell, per_step, bar, slower):
                 bar.update(1) if bar else None
                 continue
-            pending[remote.remote(cell, str(out))] = cell
+            pending[remote.remote(cell, str(out), until)] = cell
+            if until is not None and seconds_left(cell, out, per_step) is None:
+                _say(f"start  {cell.name}: {no_estimate(cell, out, until)}", bar)
 
     try:
         start_more()
@@ -987,6 +1012,13 @@ def run_sweep(
             if outcome["status"] == "done":
                 result.done.append(cell.name)
                 message = f"done   {cell.name} ({outcome['seconds'] / 60:.1f} min)"
+            elif outcome["status"] == "stopped":  # by the deadline, with a checkpoint
+                why = (
+                    f"stopped at step {outcome['step']:,} at {clock_text(until)}, with a "
+                    "checkpoint: the next sweep goes on from there"
+                )
+                result.later[cell.name] = why
+                message = f"later  {cell.name}: {why}"
             else:
                 result.failed[cell.name] = outcome["error"]
                 message = f"FAILED {cell.name}: {outcome['error']}"

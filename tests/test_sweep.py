@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -543,7 +544,11 @@ def test_until_starts_a_run_only_where_it_would_end_in_time(tmp_path):
     plan = plan_until(cells, tmp_path, slots=2, until=now + 1100, now=now)
     assert [start for _, start, _ in plan[:4]] == [now, now, now + 500, now + 500]
     assert [why for _, _, why in plan[:4]] == [None] * 4
-    assert "no finished td3 Hopper-v4 run" in plan[4][2]  # nothing to go by: not started
+    # Nothing to go by: it starts when a slot frees (the deadline stops it if need be), and
+    # holds that slot to the end, since nobody knows when it would free it.
+    assert plan[4][1:] == (now + 1000, None)
+    plan = plan_until(cells[4:] + cells[:2], tmp_path, slots=2, until=now + 1100, now=now)
+    assert [start for _, start, _ in plan] == [now, now, now + 500]
     # 1000 s: the last two would end at 500 + 550 = 1050: left for later, and say by how much.
     plan = plan_until(cells[:4], tmp_path, slots=2, until=now + 1000, now=now)
     assert [start is not None for _, start, _ in plan] == [True, True, False, False]
@@ -570,6 +575,7 @@ class FakeRay:
     def __init__(self, clock, cluster_cpus=0):
         self.clock, self.started, self.ends, self.cluster_cpus = clock, [], {}, cluster_cpus
         self.seconds = 500.0  # how long each run takes
+        self.until = {}  # the deadline each run was handed
 
     def is_initialized(self):
         return False
@@ -590,8 +596,9 @@ class FakeRay:
             def __init__(self, function):
                 pass
 
-            def remote(self, cell, out):
+            def remote(self, cell, out, until=None):
                 ray.started.append((cell.name, ray.clock[0]))
+                ray.until[cell.name] = until
                 ray.ends[cell.name] = ray.clock[0] + ray.seconds
                 return cell.name
 
@@ -647,6 +654,43 @@ def test_a_sweep_until_a_time_starts_runs_as_cores_free_and_leaves_the_rest(
     result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False, until=clock[0] + 60)
     assert not fake.started and len(result.later) == 6 and not result.done
     assert "6 left for later" in capsys.readouterr().out
+
+
+def test_until_starts_runs_with_no_estimate_and_stops_them_at_the_deadline(
+    tmp_path, monkeypatch, capsys
+):
+    """A first sweep of a kind has nothing to estimate from: its runs start anyway, with the
+    deadline handed down, and one the deadline stops is left for later, not failed."""
+    sweep, fake, clock = fake_sweep(tmp_path, monkeypatch)
+    cells = grid({"env": "Pendulum-v1", "method": "baseline", "seed": [1, 2, 3]})
+    start, get = clock[0], fake.get
+    until = start + 600
+
+    def outcome(ref):  # the first run is through in 500 s; the deadline stops the others
+        if ref == cells[0].name:
+            return get(ref)
+        return {"name": ref, "status": "stopped", "step": 4000, "seconds": 600.0}
+
+    fake.get = outcome
+    result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False, until=until)
+    # One per core, the third when the first ends; each handed the deadline.
+    assert fake.started == [(c.name, start + t) for c, t in zip(cells, (0, 0, 500))]
+    assert fake.until == {c.name: until for c in cells}
+    assert result.done == [cells[0].name] and result.ok
+    assert list(result.later) == [c.name for c in cells[1:]]
+    assert result.later[cells[1].name].startswith("stopped at step 4,000 at ")
+    printed = capsys.readouterr().out
+    assert printed.count("no finished td3 Pendulum-v1 run on this processor") == 3  # once each
+    assert "1 finished now, 0 before, 0 failed, 2 left for later" in printed
+
+
+def test_a_cell_run_until_a_time_stops_with_a_checkpoint_and_resumes(tmp_path):
+    [cell] = grid({"env": "Pendulum-v1", "method": "baseline", "seed": 1, **TINY})
+    outcome = run_cell(cell, str(tmp_path), until=time.time() - 1)  # already past: at once
+    assert outcome["status"] == "stopped" and outcome["step"] == 0
+    assert (tmp_path / cell.name / "checkpoint.pt").exists()
+    assert run_cell(cell, str(tmp_path))["status"] == "done"
+    assert (tmp_path / cell.name / "done.json").exists()
 
 
 def test_without_until_every_run_is_handed_to_ray_at_once(tmp_path, monkeypatch):
@@ -733,3 +777,9 @@ def test_the_dry_run_shows_what_until_would_start(tmp_path, capsys):
     )
     assert main(argv + ["--until", "+18m"]) == 0
     assert "3 of the 3 runs to go would start, 0 left" in capsys.readouterr().out
+    # A kind with no finished run to go by starts, and the line says the deadline stops it.
+    argv[argv.index("--out") + 1] = str(tmp_path / "fresh")
+    assert main(argv + ["--until", "+18m"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "(starts about " in lines[0] and "it stops there with a checkpoint)" in lines[0]
+    assert lines[-1].endswith("2 of the 3 runs to go would start, 1 left for later")

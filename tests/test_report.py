@@ -770,9 +770,17 @@ def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_t
     starts = np.mean([3 / 5, 6 / 8, 9 / 11])
     assert row == f"| s3rl+mix | Hopper-v4 | 40% (20% to 60%) | {starts:.0%} | 3 of 3 |"
     assert "| s3rl | Hopper-v4 | 100% (100% to 100%) | 100% | 3 of 3 |" in split
+    # its figures: s3rl+mix (on both envs) next to baseline and s3rl, per env and aggregated;
+    # s3rl+stall, on Hopper only, is left to the variants' figure
+    for name, caption in (
+        ("td3_mixed_starts.png", "Mixed starts per env: s3rl+mix next to baseline and s3rl"),
+        ("td3_mixed_aggregate.png", "over Hopper-v4, Walker2d-v4: s3rl+mix next to baseline"),
+    ):
+        assert (out / name).stat().st_size > 10_000 and caption in text and name in text
     # a report without s3rl+mix or s3rl+stall runs has no such section
     for run in [*root.glob("*s3rl+mix*"), *root.glob("*s3rl+stall*")]:
         shutil.rmtree(run)
     assert main([*argv, "--no-paper"]) == 0
     assert "### Mixed starts" not in (out / "report.md").read_text()
+    assert "Mixed starts per env" not in (out / "report.md").read_text()
     assert "Where the phase's steps went" not in (out / "report.md").read_text()  # s3rl's alone

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..runs import RunDir
 from ..wrappers import ABLATION
-from .scores import HEADLINE, Scores, Variant, normalise
+from .scores import HEADLINE, MIXED, MIXED_AGAINST, Scores, Variant, normalise
 from .stats import SMOOTH, final_score, interval_estimates, mean_ci, smooth
 
 Point = tuple[float, float, float, float, str]  # x, final score (mean, 95% CI low, high), line
@@ -278,6 +278,7 @@ def draw_figures(
         figures
         + _parameter_figures(scores, references, out)
         + _variant_figures(scores, references, out, baseline)
+        + _mixed_figures(scores, references, out, baseline, reps)
     )
 
 
@@ -312,6 +313,37 @@ def _variant_figures(
         scores, [*context, *others], references, out / name, envs=envs, title="variants"
     )
     return [(name, f"Variants: {', '.join(others)}, next to {', '.join(context)}")]
+
+
+def _mixed_figures(
+    scores: Scores, references: dict[str, Any], out: Path, baseline: str, reps: int
+) -> list[tuple[str, str]]:
+    """The mixed-starts variants run on every env the baseline and s3rl share, next to both:
+    the curves per env and the aggregate, the phase shaded (a pilot's variant run on fewer envs
+    is in the variants figure, and in the mixed-starts table)."""
+    reference = scores.untagged([MIXED_AGAINST])
+    if not reference:
+        return []
+    envs = scores.envs(baseline, reference[0])
+    mixed = [
+        v
+        for v in scores.ordered()
+        if scores.variants[v].method in MIXED and envs and set(envs) <= set(scores.envs(v))
+    ]
+    if not mixed:
+        return []
+    shown = [baseline, reference[0], *mixed]
+    curves, aggregate = f"{scores.algo}_mixed_starts.png", f"{scores.algo}_mixed_aggregate.png"
+    plot_env_curves(scores, shown, references, out / curves, envs=envs, title="mixed starts")
+    plot_aggregate(scores, shown, out / aggregate, reps=reps, paper=False)
+    named = f"{', '.join(mixed)} next to {baseline} and {reference[0]}"
+    return [
+        (curves, f"Mixed starts per env: {named}"),
+        (
+            aggregate,
+            f"Mixed starts, Mean and IQM normalised scores over {', '.join(envs)}: {named}",
+        ),
+    ]
 
 
 def _varied(points: list[Point]) -> list[Point]:

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..runs import RunDir
 from .figures import PAPER_NAMES, aggregate_variants, paper_curves
-from .scores import HEADLINE, Run, Scores, Variant
+from .scores import HEADLINE, MIXED, MIXED_AGAINST, Run, Scores, Variant
 from .stats import (
     MIN_SEEDS_FOR_A_VERDICT,
     SMOOTH,
@@ -560,11 +560,6 @@ def _phase_end_table(
         *rows,
         "",
     ]
-
-
-# The methods that mix plain starts into the phase (a chance, or on the student's stalls),
-# and the method they change.
-MIXED, MIXED_AGAINST = ("s3rl+mix", "s3rl+stall"), "s3rl"
 
 
 def _per_run(

@@ -30,6 +30,9 @@ HEADLINE = (
     "jsrl",
     "srl",
 )  # the untagged methods of the main figures, in this order
+# The methods that mix plain starts into the phase (a chance, or on the student's stalls),
+# and the method they change.
+MIXED, MIXED_AGAINST = ("s3rl+mix", "s3rl+stall"), "s3rl"
 
 
 # --------------------------------------------------------------------------------------

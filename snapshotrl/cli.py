@@ -394,6 +394,7 @@ def _train(args: argparse.Namespace) -> None:
 def _sweep(args: argparse.Namespace) -> int:
     from .algos.cli_args import parse_assignments
     from .sweep import (
+        WAITS,
         clock_text,
         conflicts,
         estimate_line,
@@ -457,7 +458,9 @@ def _sweep(args: argparse.Namespace) -> int:
                 line += f"  (cannot start: {problems[cell.name]})"
             elif cell.name in plan:
                 start, why = plan[cell.name]
-                if why:
+                if why == WAITS:
+                    line += f"  ({why})"
+                elif why:
                     line += f"  (left for later: {why})"
                 elif seconds_left(cell, out, per_step) is None:
                     line += f"  (starts about {clock_text(start)}; {no_estimate(cell, out, args.until)})"

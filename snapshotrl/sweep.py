@@ -698,21 +698,34 @@ def plan_until(
 ) -> list[tuple[Cell, float | None, str | None]]:
     """What ``--until`` would do with the cells still to run, ``slots`` at a time in their
     order: each cell starts when a slot is free, if it would end in time (:func:`too_late`),
-    and is left for a later sweep if not; one with no estimate starts and holds its slot to
-    ``until``. ``(cell, start, None)`` for one that starts, ``(cell, None, why)`` for one left
-    for later."""
+    and is left for a later sweep if not. One with no estimate starts, and nobody knows when it
+    frees its slot: a cell that finds every slot so held waits (:data:`WAITS`; the sweep itself
+    decides when a run ends). ``(cell, start, None)`` for one that starts, ``(cell, None, why)``
+    for one that does not."""
     per_step = seconds_per_step(out)
     free = [time.time() if now is None else now] * max(slots, 1)  # when each slot is next free
+    held = [False] * len(free)  # by a run with no estimate, for as long as it runs
     plan: list[tuple[Cell, float | None, str | None]] = []
     for cell in cells:
         seconds = seconds_left(cell, out, per_step)
-        slot = free.index(min(free))
+        slot = min(range(len(free)), key=lambda i: (held[i], free[i]))
+        if held[slot]:
+            plan.append((cell, None, WAITS))
+            continue
         if why := too_late(seconds, cell, out, free[slot], until):
             plan.append((cell, None, why))
             continue
         plan.append((cell, free[slot], None))
-        free[slot] = until if seconds is None else free[slot] + seconds  # unknown: to the end
+        if seconds is None:
+            held[slot] = True
+        else:
+            free[slot] += seconds
     return plan
+
+
+# What the dry run says of a run behind runs with no estimate: the sweep starts it if a core
+# frees in time, which nothing can tell before.
+WAITS = "waits for a core that a run with nothing to estimate its time from holds"
 
 
 def estimate_line(cells: Iterable[Cell], out: str | os.PathLike, cpus: int | None) -> str:
@@ -1047,11 +1060,14 @@ def _summary(result: SweepResult, until: float | None, log: Path) -> SweepResult
 
 
 def plan_line(plan: list[tuple[Cell, float | None, str | None]], until: float) -> str:
-    """``until 12:12: 4 of the 16 runs to go would start, 12 left for later``."""
-    later = sum(why is not None for _, _, why in plan)
+    """``until 12:12: 4 of the 16 runs to go would start, 12 left for later`` (and how many
+    wait behind runs with no estimate, :data:`WAITS`)."""
+    waits = sum(why == WAITS for _, _, why in plan)
+    later = sum(why is not None for _, _, why in plan) - waits
     return (
-        f"until {clock_text(until)}: {len(plan) - later} of the {len(plan)} runs to go would "
-        f"start, {later} left for later"
+        f"until {clock_text(until)}: {len(plan) - later - waits} of the {len(plan)} runs to go "
+        f"would start, {later} left for later"
+        + (f", {waits} wait for a core that a run with no estimate holds" if waits else "")
     )
 
 

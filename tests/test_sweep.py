@@ -536,7 +536,7 @@ def until_cells(tmp_path, seeds=(1, 2, 3, 4), **settings):
 
 
 def test_until_starts_a_run_only_where_it_would_end_in_time(tmp_path):
-    from snapshotrl.sweep import UNTIL_MARGIN, plan_until
+    from snapshotrl.sweep import UNTIL_MARGIN, WAITS, plan_until
 
     cells = until_cells(tmp_path) + grid({"env": "Hopper-v4", "method": "baseline", "seed": 1})
     now = 1_000_000.0
@@ -547,8 +547,11 @@ def test_until_starts_a_run_only_where_it_would_end_in_time(tmp_path):
     # Nothing to go by: it starts when a slot frees (the deadline stops it if need be), and
     # holds that slot to the end, since nobody knows when it would free it.
     assert plan[4][1:] == (now + 1000, None)
-    plan = plan_until(cells[4:] + cells[:2], tmp_path, slots=2, until=now + 1100, now=now)
-    assert [start for _, start, _ in plan] == [now, now, now + 500]
+    plan = plan_until(cells[4:] + cells[:3], tmp_path, slots=2, until=now + 1100, now=now)
+    assert [start for _, start, _ in plan] == [now, now, now + 500, None]
+    # ... and one that finds every slot held so waits: the sweep starts it if a core frees
+    plan = plan_until(cells[4:] * 2 + cells[:1], tmp_path, slots=2, until=now + 1100, now=now)
+    assert [why for _, _, why in plan] == [None, None, WAITS]
     # 1000 s: the last two would end at 500 + 550 = 1050: left for later, and say by how much.
     plan = plan_until(cells[:4], tmp_path, slots=2, until=now + 1000, now=now)
     assert [start is not None for _, start, _ in plan] == [True, True, False, False]
@@ -782,4 +785,10 @@ def test_the_dry_run_shows_what_until_would_start(tmp_path, capsys):
     assert main(argv + ["--until", "+18m"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert "(starts about " in lines[0] and "it stops there with a checkpoint)" in lines[0]
-    assert lines[-1].endswith("2 of the 3 runs to go would start, 1 left for later")
+    assert lines[2].endswith(
+        "(waits for a core that a run with nothing to estimate its time from holds)"
+    )
+    assert lines[-1].endswith(
+        "2 of the 3 runs to go would start, 0 left for later, 1 wait for a core that a run "
+        "with no estimate holds"
+    )

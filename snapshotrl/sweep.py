@@ -866,7 +866,7 @@ class SweepResult:
     done: list[str] = field(default_factory=list)  # ran (or resumed) to the end now
     skipped: list[str] = field(default_factory=list)  # already finished before
     failed: dict[str, str] = field(default_factory=dict)  # name -> error
-    later: dict[str, str] = field(default_factory=dict)  # --until: not started, name -> why
+    later: dict[str, str] = field(default_factory=dict)  # --until: not started or stopped: why
 
     @property
     def ok(self) -> bool:

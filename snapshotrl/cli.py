@@ -401,13 +401,10 @@ def _sweep(args: argparse.Namespace) -> int:
         grid,
         load_sweep,
         local_cores,
-        no_estimate,
         plan_line,
         plan_until,
         preflight,
         run_sweep,
-        seconds_left,
-        seconds_per_step,
         status,
     )
 
@@ -451,21 +448,18 @@ def _sweep(args: argparse.Namespace) -> int:
         if args.until is not None:
             planned = plan_until(startable, out, cores, args.until)
         plan = {cell.name: (start, why) for cell, start, why in planned}
-        per_step = seconds_per_step(out) if planned else {}
         for cell in cells:
             line = f"{states[cell.name]:8} {cell.name}"
             if cell.name in problems:
                 line += f"  (cannot start: {problems[cell.name]})"
             elif cell.name in plan:
                 start, why = plan[cell.name]
-                if why == WAITS:
+                if start is not None:  # why: None, or what it says of a run with no estimate
+                    line += f"  (starts about {clock_text(start)}" + (f"; {why})" if why else ")")
+                elif why == WAITS:
                     line += f"  ({why})"
-                elif why:
-                    line += f"  (left for later: {why})"
-                elif seconds_left(cell, out, per_step) is None:
-                    line += f"  (starts about {clock_text(start)}; {no_estimate(cell, out, args.until)})"
                 else:
-                    line += f"  (starts about {clock_text(start)})"
+                    line += f"  (left for later: {why})"
             print(line)
         refused = len(problems)
         print(f"{len(cells)} runs in {out}" + (f", {refused} of them refused" if refused else ""))

@@ -700,8 +700,9 @@ def plan_until(
     order: each cell starts when a slot is free, if it would end in time (:func:`too_late`),
     and is left for a later sweep if not. One with no estimate starts, and nobody knows when it
     frees its slot: a cell that finds every slot so held waits (:data:`WAITS`; the sweep itself
-    decides when a run ends). ``(cell, start, None)`` for one that starts, ``(cell, None, why)``
-    for one that does not."""
+    decides when a run ends). ``(cell, start, None)`` for one that starts (``(cell, start,
+    note)`` if it has no estimate: :func:`no_estimate`), ``(cell, None, why)`` for one that
+    does not."""
     per_step = seconds_per_step(out)
     free = [time.time() if now is None else now] * max(slots, 1)  # when each slot is next free
     held = [False] * len(free)  # by a run with no estimate, for as long as it runs
@@ -715,7 +716,9 @@ def plan_until(
         if why := too_late(seconds, cell, out, free[slot], until):
             plan.append((cell, None, why))
             continue
-        plan.append((cell, free[slot], None))
+        plan.append(
+            (cell, free[slot], None if seconds is not None else no_estimate(cell, out, until))
+        )
         if seconds is None:
             held[slot] = True
         else:
@@ -1063,7 +1066,7 @@ def plan_line(plan: list[tuple[Cell, float | None, str | None]], until: float) -
     """``until 12:12: 4 of the 16 runs to go would start, 12 left for later`` (and how many
     wait behind runs with no estimate, :data:`WAITS`)."""
     waits = sum(why == WAITS for _, _, why in plan)
-    later = sum(why is not None for _, _, why in plan) - waits
+    later = sum(start is None for _, start, _ in plan) - waits
     return (
         f"until {clock_text(until)}: {len(plan) - later - waits} of the {len(plan)} runs to go "
         f"would start, {later} left for later"

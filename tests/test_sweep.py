@@ -546,12 +546,12 @@ def test_until_starts_a_run_only_where_it_would_end_in_time(tmp_path):
     assert [why for _, _, why in plan[:4]] == [None] * 4
     # Nothing to go by: it starts when a slot frees (the deadline stops it if need be), and
     # holds that slot to the end, since nobody knows when it would free it.
-    assert plan[4][1:] == (now + 1000, None)
+    assert plan[4][1] == now + 1000 and "no finished td3 Hopper-v4 run" in plan[4][2]
     plan = plan_until(cells[4:] + cells[:3], tmp_path, slots=2, until=now + 1100, now=now)
     assert [start for _, start, _ in plan] == [now, now, now + 500, None]
     # ... and one that finds every slot held so waits: the sweep starts it if a core frees
     plan = plan_until(cells[4:] * 2 + cells[:1], tmp_path, slots=2, until=now + 1100, now=now)
-    assert [why for _, _, why in plan] == [None, None, WAITS]
+    assert [start is None for _, start, _ in plan] == [False, False, True] and plan[2][2] == WAITS
     # 1000 s: the last two would end at 500 + 550 = 1050: left for later, and say by how much.
     plan = plan_until(cells[:4], tmp_path, slots=2, until=now + 1000, now=now)
     assert [start is not None for _, start, _ in plan] == [True, True, False, False]

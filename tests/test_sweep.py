@@ -98,7 +98,6 @@ def test_sweep_files_are_toml(tmp_path):
 REPO = Path(__file__).resolve().parents[1]
 # sweep file -> envs whose teacher is still to ship
 NO_TEACHER_YET: dict[str, set[str]] = {
-    "sac.toml": {"Walker2d-v4"},
     "more_envs.toml": {"Ant-v4", "Swimmer-v4", "Humanoid-v4"},
 }
 

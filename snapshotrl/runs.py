@@ -52,16 +52,34 @@ from .algos.config import (
 )
 
 
-def cpu_model() -> str:
-    """The processor's name (Linux: /proc/cpuinfo; else what platform says, maybe ""). Float
-    results of the same seed differ from one processor to another (BLAS picks its kernels by
-    what the CPU has), so a run's curve is reproducible on its kind of processor only; and its
-    run times are those of its processor."""
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor()
+def cpu_model(cpuinfo: str | None = None) -> str:
+    """The processor: its name and, where ``/proc/cpuinfo`` (or ``cpuinfo``, its text) gives
+    them, its family and model, e.g. ``AMD EPYC (family 23, model 1)``; elsewhere what platform
+    says, maybe "". Float results of the same seed differ from one processor to another (BLAS
+    picks its kernels by what the CPU has), so a run's curve is reproducible on its kind of
+    processor only; and its run times are those of its processor. A virtual machine's name
+    alone may not tell its kind: "AMD EPYC" named both a Zen 1 and a Zen 3 here, which ran
+    SAC at speeds a factor of two apart."""
+    if cpuinfo is None:
+        with contextlib.suppress(OSError):
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+    fields: dict[str, str] = {}
+    for line in (cpuinfo or "").splitlines():
+        if not line.strip():
+            if fields:
+                break  # the first processor's block is enough: all cores are of one kind
+            continue
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+    name = fields.get("model name")
+    if not name:
+        return platform.processor()
+    kind = [
+        f"{word} {fields[key]}"
+        for key, word in (("cpu family", "family"), ("model", "model"))
+        if fields.get(key)
+    ]
+    return f"{name} ({', '.join(kind)})" if kind else name
 
 
 CONFIG = "config.json"

@@ -491,6 +491,26 @@ def test_a_sweep_says_how_long_its_runs_will_take_from_the_runs_done_here(tmp_pa
     assert time_estimate(cells, tmp_path)[1] == 2  # a run it cannot read is left out
 
 
+def test_runs_name_their_processor_by_kind_not_by_its_name_alone(monkeypatch):
+    import platform
+
+    from snapshotrl.runs import cpu_model
+
+    def cpuinfo(family, model):  # two cores of one kind, as /proc/cpuinfo lists them
+        core = f"vendor_id\t: AuthenticAMD\ncpu family\t: {family}\nmodel\t\t: {model}\n"
+        return "".join(f"processor\t: {n}\n{core}model name\t: AMD EPYC\n\n" for n in (0, 1))
+
+    zen1, zen3 = cpu_model(cpuinfo(23, 1)), cpu_model(cpuinfo(25, 1))
+    assert zen1 == "AMD EPYC (family 23, model 1)" and zen3 == "AMD EPYC (family 25, model 1)"
+    # A run's time estimates one on its own kind only: same name, other kind, other speed.
+    assert zen1 != zen3
+    assert cpu_model("model name\t: Apple M2\n") == "Apple M2"  # no family given: the name
+    monkeypatch.setattr(platform, "processor", lambda: "arm")
+    assert cpu_model("") == "arm"  # no cpuinfo: what platform says
+    if Path("/proc/cpuinfo").exists():  # and on Linux, by default, this machine's
+        assert cpu_model() == cpu_model(Path("/proc/cpuinfo").read_text())
+
+
 def killed_run(out, cell, at, checkpoint=True):
     """The cell's own run, killed after its evaluation at step ``at`` (0.1 s a step so far),
     with its checkpoint file unless not."""

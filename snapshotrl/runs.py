@@ -58,8 +58,8 @@ def cpu_model(cpuinfo: str | None = None) -> str:
     says, maybe "". Float results of the same seed differ from one processor to another (BLAS
     picks its kernels by what the CPU has), so a run's curve is reproducible on its kind of
     processor only; and its run times are those of its processor. A virtual machine's name
-    alone may not tell its kind: "AMD EPYC" named both a Zen 1 and a Zen 3 here, which ran
-    SAC at speeds a factor of two apart."""
+    alone may not tell its kind: "AMD EPYC" named both a Zen 1 and a Zen 3 here, and machines
+    of that one name ran SAC at paces a factor of two apart."""
     if cpuinfo is None:
         with contextlib.suppress(OSError):
             cpuinfo = Path("/proc/cpuinfo").read_text()

@@ -1013,7 +1013,7 @@ def run_sweep(
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=LINE_EVERY)
             if not ready:  # nothing finished for a while: where the runs are
                 if progress:
-                    _say(_where(pending.values(), out), bar)
+                    _say(where_line(pending.values(), out, until), bar)
                 continue
             cell = pending.pop(ready[0])
             try:
@@ -1086,14 +1086,49 @@ def clock_text(when: float | None, now: float | None = None) -> str:
 LINE_EVERY = 60.0  # seconds between lines on the runs under way, when none finishes
 
 
-def _where(cells: Iterable[Cell], out: Path) -> str:
-    """``sweep: Hopper-v4__td3__s3rl__seed1 at 125,000 of 300,000 steps, ...`` (last evaluations)."""
+PACE_WINDOW = 4  # evaluations over which a run under way's pace is read: now's, not its start's
+
+
+def where_line(
+    cells: Iterable[Cell], out: Path, until: float | None = None, now: float | None = None
+) -> str:
+    """``sweep: Hopper-v4__td3__s3rl__seed1 at 125,000 of 300,000 steps (31 steps/s, done about
+    10:40), ...``: each run's last evaluation, its pace over its last :data:`PACE_WINDOW`
+    evaluations and when it is through at that pace; under ``until``, where it stops if not by
+    then. A run that cannot be through in time is seen at once, not at the deadline."""
+    now = time.time() if now is None else now
     parts = []
     for cell in cells:
-        done = RunDir(out / cell.name).evaluated_returns()
+        run = RunDir(out / cell.name)
+        done = run.evaluated_returns()
         total = cell.settings.get("total_timesteps", defaults_of(cell.algo)["total_timesteps"])
-        parts.append(f"{cell.name} at {max(done, default=0):,} of {total:,} steps")
+        at = max(done, default=0)
+        parts.append(
+            f"{cell.name} at {at:,} of {total:,} steps{_when_through(run, total, until, now)}"
+        )
     return "sweep: " + "; ".join(parts)
+
+
+def _when_through(run: RunDir, total: int, until: float | None, now: float) -> str:
+    """`` (31 steps/s, done about 10:40)`` for :func:`where_line`; "" before two evaluations."""
+    try:
+        recent = _wall_times(run)[-(PACE_WINDOW + 1) :]
+        written = run.evaluations.stat().st_mtime  # the clock time of the last evaluation
+    except (ValueError, KeyError, OSError):
+        return ""
+    if len(recent) < 2 or recent[-1][0] <= recent[0][0] or recent[-1][1] <= recent[0][1]:
+        return ""
+    (s0, t0), (s1, t1) = recent[0], recent[-1]
+    per_second = (s1 - s0) / (t1 - t0)
+    end = written + (total - s1) / per_second
+    pace_text = f"{per_second:.0f} steps/s"
+    if until is not None and end > until:
+        near = min(s1 + per_second * max(until - written, 0.0), total)
+        return (
+            f" ({pace_text}: not through by {clock_text(until, now)}, "
+            f"stops near step {round(near, -3):,.0f})"
+        )
+    return f" ({pace_text}, done about {clock_text(end, now)})"
 
 
 def _progress_bar(total: int, enabled: bool):

@@ -547,6 +547,46 @@ def test_until_reads_a_duration_a_clock_time_or_a_date(capsys):
     assert "argument --until: give +3h, +90m" in capsys.readouterr().err
 
 
+def test_the_lines_on_runs_under_way_say_their_pace_and_when_they_are_through(tmp_path):
+    import os
+    from datetime import datetime
+
+    from snapshotrl.sweep import clock_text, where_line
+
+    (cell,) = grid(
+        {"env": "Pendulum-v1", "method": "baseline", "seed": 1, "total_timesteps": 300_000}
+    )
+    folder = tmp_path / cell.name
+    # Fast while it acts at random (500 steps/s to 25k), then 25 steps/s once it learns: the
+    # pace is today's, read over the last evaluations, not the run's mean (45 steps/s).
+    walls = [0, 10, 20, 30, 40, 50, 250, 450, 650, 850, 1050]
+    timed_run(folder, 0.0, total=300_000)
+    header = (
+        "step,return_mean,return_std,episode_lengths,returns,wall_time,in_phase,teacher_steps\n"
+    )
+    rows = "".join(f"{5000 * i},-1,0,200,-1,{wall},0,0\n" for i, wall in enumerate(walls))
+    (folder / "evaluations.csv").write_text(header + rows)
+    written = datetime(2026, 12, 22, 9, 0).timestamp()  # its last evaluation, 50k steps
+    os.utime(folder / "evaluations.csv", (written, written))
+    through = written + 250_000 / 25  # 10,000 s to go at 25 steps/s: 11:46
+    line = where_line([cell], tmp_path, now=written)
+    assert line == (
+        f"sweep: {cell.name} at 50,000 of 300,000 steps (25 steps/s, done about "
+        f"{clock_text(through, written)})"
+    )
+    assert where_line([cell], tmp_path, until=through + 60, now=written) == line  # in time
+    # Under a deadline it cannot meet: said at once, with where it will stop.
+    line = where_line([cell], tmp_path, until=written + 3600, now=written)
+    assert line.endswith(
+        f"(25 steps/s: not through by {clock_text(written + 3600, written)}, stops near step 140,000)"
+    )
+    # A run with one evaluation, or none yet, has no pace to tell.
+    (folder / "evaluations.csv").write_text(header + "0,-1,0,200,-1,0.0,0,0\n")
+    assert where_line([cell], tmp_path, now=written) == f"sweep: {cell.name} at 0 of 300,000 steps"
+    (folder / "evaluations.csv").unlink()
+    assert where_line([cell], tmp_path) == f"sweep: {cell.name} at 0 of 300,000 steps"
+
+
 def until_cells(tmp_path, seeds=(1, 2, 3, 4), **settings):
     """Cells of 1000 steps whose estimate, from one finished run of 500 s, is 500 s each."""
     timed_run(tmp_path / "finished", 500.0)

@@ -1120,6 +1120,8 @@ def _when_through(run: RunDir, total: int, until: float | None, now: float) -> s
         return ""
     (s0, t0), (s1, t1) = recent[0], recent[-1]
     per_second = (s1 - s0) / (t1 - t0)
+    if now - written > t1 - recent[-2][1]:  # longer ago than an evaluation takes: a run just
+        written = now  # resumed (its last row from an earlier session) counts from now
     end = written + (total - s1) / per_second
     pace_text = f"{per_second:.0f} steps/s"
     if until is not None and end > until:

@@ -580,6 +580,11 @@ def test_the_lines_on_runs_under_way_say_their_pace_and_when_they_are_through(tm
     assert line.endswith(
         f"(25 steps/s: not through by {clock_text(written + 3600, written)}, stops near step 140,000)"
     )
+    # A run resumed from a checkpoint of yesterday's: its last evaluation is old, so from now.
+    later = written + 86_400
+    assert where_line([cell], tmp_path, now=later).endswith(
+        f"(25 steps/s, done about {clock_text(later + 250_000 / 25, later)})"
+    )
     # A run with one evaluation, or none yet, has no pace to tell.
     (folder / "evaluations.csv").write_text(header + "0,-1,0,200,-1,0.0,0,0\n")
     assert where_line([cell], tmp_path, now=written) == f"sweep: {cell.name} at 0 of 300,000 steps"

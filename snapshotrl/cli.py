@@ -217,6 +217,19 @@ def _parser() -> argparse.ArgumentParser:
         help="the teachers shipped with the package, their scores, and which one "
         "`--teacher builtin` gives each algorithm",
     )
+    teacher_curves = teacher_commands.add_parser(
+        "curves",
+        help="draw the training curves of teacher runs, a part trained with --init-from placed "
+        "where its model left off",
+        description="Read every run under RUNS (config.json + evaluations.csv, at any depth) and "
+        "draw one panel per algorithm and env: each run's evaluations against its steps in all "
+        "(a run trained with --init-from starts at the steps on its model's card), its best "
+        "marked, and the shipped teacher's card return.",
+    )
+    teacher_curves.add_argument(
+        "runs", nargs="+", help="folders of teacher runs, e.g. results/teachers"
+    )
+    teacher_curves.add_argument("--out", required=True, help="PNG file to write")
     teacher_export = teacher_commands.add_parser(
         "export",
         help="turn a (possibly still running) run's latest checkpoint or best model into a teacher "
@@ -608,6 +621,22 @@ def _teacher_list() -> None:
         print(f"| {env_id} | builtin:{algo} | {steps} | {score} | {', '.join(students)} |")
 
 
+def _teacher_curves(args: argparse.Namespace) -> None:
+    from .report.training import plot_training, training_curves
+
+    curves = training_curves(args.runs)
+    out = plot_training(curves, args.out)
+    panels = sorted({f"{c.algo} {c.env_id}" for c in curves})
+    unknown = [c.run.name for c in curves if c.start is None]
+    many = lambda n, word: f"{n} {word}{'' if n == 1 else 's'}"  # noqa: E731
+    print(
+        f"wrote {out}: {many(len(curves), 'run')} in {many(len(panels), 'panel')} "
+        f"({', '.join(panels)})"
+    )
+    if unknown:
+        print(f"drawn from step 0, their --init-from model's card not found: {', '.join(unknown)}")
+
+
 def _teacher_export(args: argparse.Namespace) -> None:
     import json
 
@@ -716,6 +745,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             _teacher_train(args)
         elif args.command == "teacher" and args.teacher_command == "list":
             _teacher_list()
+        elif args.command == "teacher" and args.teacher_command == "curves":
+            _teacher_curves(args)
         elif args.command == "teacher":
             _teacher_export(args)
         return 0

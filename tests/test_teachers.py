@@ -606,3 +606,58 @@ def test_every_teacher_card_in_results_has_its_model_committed():
         if shutil.which("git") and (root / ".git").exists():
             ignored = subprocess.run(["git", "check-ignore", "-q", str(model)], cwd=root)
             assert ignored.returncode == 1, f"git ignores {model.relative_to(root)}"
+
+
+def test_teacher_curves_place_a_part_where_its_model_left_off(tmp_path, capsys):
+    from snapshotrl.cli import main
+    from snapshotrl.report.training import training_curves
+
+    def run(folder, init_from=""):
+        folder.mkdir(parents=True)
+        config = {"algorithm": "td3", "env_id": "Pendulum-v1", "init_from": init_from}
+        (folder / "config.json").write_text(json.dumps(config))
+        (folder / "evaluations.csv").write_text(
+            "step,return_mean,return_std,episode_lengths,returns,wall_time,in_phase,teacher_steps\n"
+            + "".join(f"{s},-{900 - s / 100},5,200,-1,{s / 100},0,0\n" for s in (0, 5000, 10000))
+        )
+
+    def card(model, steps):  # an exported model's card: the steps it had in all
+        model.parent.mkdir(parents=True, exist_ok=True)
+        model.with_suffix(".json").write_text(json.dumps({"steps": steps, "env_id": "Pendulum-v1"}))
+
+    teachers = tmp_path / "teachers"
+    run(teachers / "part1")
+    card(teachers / "Pendulum-v1-td3-part1.pt", 10_000)
+    # Trained elsewhere from that model (the path it was given no longer leads there): found
+    # by its name under the folders drawn.
+    run(teachers / "part2", init_from="runs/elsewhere/Pendulum-v1-td3-part1.pt")
+    card(tmp_path / "kept" / "start.pt", 250_000)  # outside the folders, by the path given
+    run(teachers / "from-kept", init_from=str(tmp_path / "kept" / "start.pt"))
+    run(teachers / "lost-start", init_from="runs/gone.pt")  # no card anywhere
+    (teachers / "other-env").mkdir()  # a card of the same name, another env's: not this one
+    (teachers / "other-env" / "gone.json").write_text(json.dumps({"steps": 7, "env_id": "Ant-v4"}))
+    (teachers / "broken").mkdir()
+    (teachers / "broken" / "config.json").write_text("{")  # left out, not fatal
+    (teachers / "broken" / "evaluations.csv").write_text("step\n")
+
+    curves = {c.run.name: c for c in training_curves([teachers])}
+    assert sorted(curves) == ["from-kept", "lost-start", "part1", "part2"]
+    assert list(curves["part1"].steps_in_all) == [0, 5000, 10000]
+    assert list(curves["part2"].steps_in_all) == [10_000, 15_000, 20_000]
+    assert curves["from-kept"].start == 250_000
+    assert curves["lost-start"].start is None
+
+    out = tmp_path / "curves.png"
+    assert main(["teacher", "curves", str(teachers), "--out", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert "4 runs in 1 panel (td3 Pendulum-v1)" in said
+    assert "card not found: lost-start" in said
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    (tmp_path / "empty").mkdir()
+    for folder, message in (
+        (tmp_path / "empty", "no run (config.json"),
+        (tmp_path / "nope", "no such folder"),
+    ):
+        assert main(["teacher", "curves", str(folder), "--out", str(out)]) == 2
+        assert message in capsys.readouterr().err

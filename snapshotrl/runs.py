@@ -82,6 +82,12 @@ def cpu_model(cpuinfo: str | None = None) -> str:
     return f"{name} ({', '.join(kind)})" if kind else name
 
 
+def cpu_name(cpu: str) -> str:
+    """The name part of a :func:`cpu_model` (``AMD EPYC`` of ``AMD EPYC (family 23, model 1)``):
+    what runs recorded before the family and model were."""
+    return cpu.split(" (family ", 1)[0]
+
+
 CONFIG = "config.json"
 VERSIONS = "versions.json"
 EVALUATIONS = "evaluations.csv"

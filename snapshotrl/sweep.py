@@ -43,7 +43,7 @@ from . import builtin
 from .algos import config as algo_config
 from .algos.config import ALGORITHMS, METHOD, check_settings, config_type
 from .errors import MissingDependencyError
-from .runs import CONFIG, RunDir, conflicting_settings, cpu_model, run_name
+from .runs import CONFIG, RunDir, conflicting_settings, cpu_model, cpu_name, run_name
 from .wrappers import METHODS, default_jsrl_horizon, method_settings
 
 __all__ = ["Cell", "load_sweep", "grid", "preflight", "run_sweep"]
@@ -476,9 +476,13 @@ def _finished_here(
 ) -> Iterator[tuple[tuple[str, str], RunDir, tuple[str, float, int]]]:
     """``((algorithm, env id), run, timing)`` of each finished run in ``out`` made on this
     processor, but those named in ``exclude`` (runs it cannot read, or resumed on another
-    processor, left out): the history that estimates go by."""
+    processor, left out): the history that estimates go by. This processor is its kind (name,
+    family and model: :func:`~snapshotrl.runs.cpu_model`); for an algorithm and env with no run
+    of this kind, the runs that recorded this name only, before the kind was recorded, stand in."""
     here, exclude = cpu_model(), set(exclude)
-    for config_path in Path(out).glob(f"*/{CONFIG}"):
+    same_kind: dict[tuple[str, str], list] = {}
+    same_name: dict[tuple[str, str], list] = {}
+    for config_path in sorted(Path(out).glob(f"*/{CONFIG}")):
         if config_path.parent.name in exclude:
             continue
         run = RunDir(config_path.parent)
@@ -486,9 +490,15 @@ def _finished_here(
             config, timing = run.read_config() or {}, run.timing()
         except (ValueError, KeyError, OSError):
             continue
-        if timing is None or timing[0] != here or "algorithm" not in config:
+        if timing is None or "algorithm" not in config:
             continue
-        yield (config["algorithm"], config.get("env_id")), run, timing
+        key = (config["algorithm"], config.get("env_id"))
+        if timing[0] == here:
+            same_kind.setdefault(key, []).append((key, run, timing))
+        elif timing[0] == cpu_name(here) != here:
+            same_name.setdefault(key, []).append((key, run, timing))
+    for key in sorted({*same_kind, *same_name}, key=str):
+        yield from same_kind.get(key) or same_name[key]
 
 
 def seconds_per_step(

@@ -511,6 +511,21 @@ def test_runs_name_their_processor_by_kind_not_by_its_name_alone(monkeypatch):
         assert cpu_model() == cpu_model(Path("/proc/cpuinfo").read_text())
 
 
+def test_estimates_go_by_runs_of_this_kind_of_processor_else_of_its_name(tmp_path, monkeypatch):
+    import snapshotrl.sweep as sweep
+
+    monkeypatch.setattr(sweep, "cpu_model", lambda: "Chip (family 1, model 2)")
+    (cell,) = grid({"env": "Pendulum-v1", "method": "baseline", "seed": 1, "total_timesteps": 1000})
+    timed_run(tmp_path / "other-kind", 900.0, cpu="Chip (family 9, model 9)")  # never this one
+    assert sweep.time_estimate([cell], tmp_path)[1:] == (0, ["td3 Pendulum-v1"])
+    # A run that recorded the name only (made before the kind was recorded) stands in...
+    timed_run(tmp_path / "name-only", 100.0, cpu="Chip")
+    assert sweep.time_estimate([cell], tmp_path) == ([100.0], 1, [])
+    # ...until a run of this very kind has finished: then the kind's runs alone.
+    timed_run(tmp_path / "this-kind", 300.0, cpu="Chip (family 1, model 2)")
+    assert sweep.time_estimate([cell], tmp_path) == ([300.0], 1, [])
+
+
 def killed_run(out, cell, at, checkpoint=True):
     """The cell's own run, killed after its evaluation at step ``at`` (0.1 s a step so far),
     with its checkpoint file unless not."""

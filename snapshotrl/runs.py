@@ -51,15 +51,24 @@ from .algos.config import (
     with_earlier_values,
 )
 
+# What /proc/cpuinfo says of a processor's kind beyond its name: x86's family and model, ARM's
+# implementer and part. A run's ``cpu`` is ``name (family 23, model 1)``.
+KIND_FIELDS = (
+    ("cpu family", "family"),
+    ("model", "model"),
+    ("CPU implementer", "implementer"),
+    ("CPU part", "part"),
+)
+
 
 def cpu_model(cpuinfo: str | None = None) -> str:
     """The processor: its name and, where ``/proc/cpuinfo`` (or ``cpuinfo``, its text) gives
-    them, its family and model, e.g. ``AMD EPYC (family 23, model 1)``; elsewhere what platform
-    says, maybe "". Float results of the same seed differ from one processor to another (BLAS
-    picks its kernels by what the CPU has), so a run's curve is reproducible on its kind of
-    processor only; and its run times are those of its processor. A virtual machine's name
-    alone may not tell its kind: "AMD EPYC" named both a Zen 1 and a Zen 3 here, and machines
-    of that one name ran SAC at paces a factor of two apart."""
+    them, its kind (:data:`KIND_FIELDS`), e.g. ``AMD EPYC (family 23, model 1)``; without a
+    name, what platform says. Float results of the same seed differ from one processor to
+    another (BLAS picks its kernels by what the CPU has), so a run's curve is reproducible on
+    its kind of processor only; and its run times are those of its processor. A virtual
+    machine's name alone may not tell its kind: "AMD EPYC" named both a Zen 1 and a Zen 3 here,
+    and machines of that one name ran SAC at paces a factor of two apart."""
     if cpuinfo is None:
         with contextlib.suppress(OSError):
             cpuinfo = Path("/proc/cpuinfo").read_text()
@@ -71,21 +80,17 @@ def cpu_model(cpuinfo: str | None = None) -> str:
             continue
         key, _, value = line.partition(":")
         fields.setdefault(key.strip(), value.strip())
-    name = fields.get("model name")
-    if not name:
-        return platform.processor()
-    kind = [
-        f"{word} {fields[key]}"
-        for key, word in (("cpu family", "family"), ("model", "model"))
-        if fields.get(key)
-    ]
-    return f"{name} ({', '.join(kind)})" if kind else name
+    name = fields.get("model name") or platform.processor() or platform.machine()
+    kind = ", ".join(f"{word} {fields[key]}" for key, word in KIND_FIELDS if fields.get(key))
+    return f"{name} ({kind})" if kind else name
 
 
 def cpu_name(cpu: str) -> str:
     """The name part of a :func:`cpu_model` (``AMD EPYC`` of ``AMD EPYC (family 23, model 1)``):
-    what runs recorded before the family and model were."""
-    return cpu.split(" (family ", 1)[0]
+    what runs recorded before the kind was."""
+    name, paren, kind = cpu.rpartition(" (")
+    words = {word for _, word in KIND_FIELDS}
+    return name if paren and kind.endswith(")") and kind.split(" ", 1)[0] in words else cpu
 
 
 CONFIG = "config.json"
@@ -316,6 +321,9 @@ class RunDir:
         versions = self.read_versions()
         cpus = {versions.get("cpu")} | {v.get("cpu") for v in versions.get("resumed_with", [])}
         cpus.discard(None)
+        names = {cpu_name(cpu) for cpu in cpus}
+        if len(cpus) > 1 and names <= cpus and len(names) == 1:  # started before the kind was
+            cpus = names  # recorded, resumed after: the name alone is what is known of it all
         processor = "not recorded" if not cpus else cpus.pop() if len(cpus) == 1 else "several"
         return processor, seconds, steps
 

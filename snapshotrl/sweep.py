@@ -23,6 +23,7 @@ import contextlib
 import difflib
 import itertools
 import json
+import math
 import os
 import re
 import statistics
@@ -744,6 +745,7 @@ WAITS = "waits for a core that a run with nothing to estimate its time from hold
 def estimate_line(cells: Iterable[Cell], out: str | os.PathLike, cpus: int | None) -> str:
     """``time: about 19.3 h of one core, 9.6 h at 2 at a time (from 12 finished runs in
     results/reproduction on this processor)``; "" with nothing to say."""
+    cells = list(cells)
     times, runs, missing = time_estimate(cells, out)
     line = ""
     if times:
@@ -753,6 +755,15 @@ def estimate_line(cells: Iterable[Cell], out: str | os.PathLike, cpus: int | Non
             wall = max(sum(times) / at_once, max(times))
             line += f", {_duration(wall)} at {at_once} at a time"
         line += f" (from {runs} finished run{'s' if runs != 1 else ''} in {out} on this processor)"
+        here = cpu_model()
+        wanted = {(c.algo, c.settings["env_id"]) for c in cells}
+        stand_ins = {k for k, _, t in _finished_here(out) if t[0] != here and k in wanted}
+        if stand_ins:
+            named = ", ".join(f"{algo} {env}" for algo, env in sorted(stand_ins, key=str))
+            line += (
+                f"; for {named} from runs that recorded only this processor's name "
+                f"({cpu_name(here)}), not its kind: their pace may not be this machine's"
+            )
     if missing:
         line += (
             "; " if line else "time: "
@@ -1104,34 +1115,41 @@ def where_line(
 ) -> str:
     """``sweep: Hopper-v4__td3__s3rl__seed1 at 125,000 of 300,000 steps (31 steps/s, done about
     10:40), ...``: each run's last evaluation, its pace over its last :data:`PACE_WINDOW`
-    evaluations and when it is through at that pace; under ``until``, where it stops if not by
-    then. A run that cannot be through in time is seen at once, not at the deadline."""
+    evaluations since it began to learn, and when it is through at that pace; under ``until``,
+    where it stops if not by then. A run that cannot be through in time is seen a few
+    evaluations after its warm-up, not at the deadline. A run whose files cannot be read is
+    named with nothing more: this line never stops a sweep."""
     now = time.time() if now is None else now
     parts = []
     for cell in cells:
-        run = RunDir(out / cell.name)
-        done = run.evaluated_returns()
-        total = cell.settings.get("total_timesteps", defaults_of(cell.algo)["total_timesteps"])
-        at = max(done, default=0)
-        parts.append(
-            f"{cell.name} at {at:,} of {total:,} steps{_when_through(run, total, until, now)}"
-        )
+        run, defaults = RunDir(out / cell.name), defaults_of(cell.algo)
+        total = cell.settings.get("total_timesteps", defaults["total_timesteps"])
+        warm_up = cell.settings.get("learning_starts", defaults.get("learning_starts", 0))
+        try:
+            at = max(run.evaluated_returns(), default=0)
+            when = _when_through(run, total, warm_up, until, now)
+        except (ValueError, KeyError, OSError, OverflowError):
+            parts.append(f"{cell.name} (its evaluations cannot be read)")
+            continue
+        parts.append(f"{cell.name} at {at:,} of {total:,} steps{when}")
     return "sweep: " + "; ".join(parts)
 
 
-def _when_through(run: RunDir, total: int, until: float | None, now: float) -> str:
-    """`` (31 steps/s, done about 10:40)`` for :func:`where_line`; "" before two evaluations."""
-    try:
-        recent = _wall_times(run)[-(PACE_WINDOW + 1) :]
-        written = run.evaluations.stat().st_mtime  # the clock time of the last evaluation
-    except (ValueError, KeyError, OSError):
-        return ""
-    if len(recent) < 2 or recent[-1][0] <= recent[0][0] or recent[-1][1] <= recent[0][1]:
+def _when_through(run: RunDir, total: int, warm_up: int, until: float | None, now: float) -> str:
+    """`` (31 steps/s, done about 10:40)`` for :func:`where_line`: the pace over the last
+    evaluations at or after ``warm_up`` (the steps before learning starts go many times as
+    fast), "" before there are two of them or once the run is through."""
+    learning = [(s, t) for s, t in _wall_times(run) if s >= warm_up]
+    recent = learning[-(PACE_WINDOW + 1) :]
+    if len(recent) < 2 or recent[-1][0] >= total:
         return ""
     (s0, t0), (s1, t1) = recent[0], recent[-1]
-    per_second = (s1 - s0) / (t1 - t0)
-    if now - written > t1 - recent[-2][1]:  # longer ago than an evaluation takes: a run just
-        written = now  # resumed (its last row from an earlier session) counts from now
+    per_second = (s1 - s0) / (t1 - t0) if t1 > t0 else 0.0
+    if not (math.isfinite(per_second) and per_second > 0):
+        return ""
+    written = run.evaluations.stat().st_mtime  # the clock time of the last evaluation
+    if now - written > t1 - recent[-2][1]:  # longer ago than an evaluation takes: a run
+        written = now  # not going now (killed, waiting for a core) would go on from now
     end = written + (total - s1) / per_second
     pace_text = f"{per_second:.0f} steps/s"
     if until is not None and end > until:

@@ -506,6 +506,7 @@ def export_checkpoint(
             )
         actor = modules["actor"]
         scale, bias = actor["action_scale"], actor["action_bias"]
+        init_steps, history = _started_from(run_dir, config.get("init_from") or "")
         model = {
             "algorithm": "td3",
             "env_id": config["env_id"],
@@ -514,8 +515,9 @@ def export_checkpoint(
             "act_dim": int(actor["fc_mu.weight"].shape[0]),
             "low": bias - scale,
             "high": bias + scale,
-            "steps": int(state["step"]),
+            "steps": init_steps + int(state["step"]),
             "seed": int(config["seed"]),
+            "trained_from": history,
             "actor": actor,
             "qf1": member_state_dict(modules["critics"], 0),
             "qf2": member_state_dict(modules["critics"], 1),
@@ -523,6 +525,24 @@ def export_checkpoint(
     out.parent.mkdir(parents=True, exist_ok=True)
     save_atomic(model, out)
     return out
+
+
+def _started_from(run_dir: Path, init_from: str) -> tuple[int, str]:
+    """(steps, history) of the model a run went on from with ``--init-from`` (none: 0, ""),
+    for a model exported from its checkpoint, which keeps only the run's own steps."""
+    if not init_from:
+        return 0, ""
+    from .algos.checkpoint import trained_from
+
+    try:
+        saved = torch.load(init_from, weights_only=True, map_location="cpu")
+    except Exception:  # gone, moved, or not a model: its steps cannot be counted in
+        raise TeacherError(
+            f"{run_dir} went on from {init_from}, which cannot be read from here to count its "
+            "steps in: export with --best (the run's own models record them), or from where "
+            "that path leads"
+        ) from None
+    return trained_from(init_from, saved if isinstance(saved, dict) else {})
 
 
 def write_card(

@@ -491,24 +491,38 @@ def test_a_sweep_says_how_long_its_runs_will_take_from_the_runs_done_here(tmp_pa
     assert time_estimate(cells, tmp_path)[1] == 2  # a run it cannot read is left out
 
 
-def test_runs_name_their_processor_by_kind_not_by_its_name_alone(monkeypatch):
+def test_runs_name_their_processor_by_kind_not_by_its_name_alone(monkeypatch, tmp_path):
     import platform
 
-    from snapshotrl.runs import cpu_model
+    from snapshotrl.runs import RunDir, cpu_model, cpu_name
 
     def cpuinfo(family, model):  # two cores of one kind, as /proc/cpuinfo lists them
         core = f"vendor_id\t: AuthenticAMD\ncpu family\t: {family}\nmodel\t\t: {model}\n"
         return "".join(f"processor\t: {n}\n{core}model name\t: AMD EPYC\n\n" for n in (0, 1))
 
-    zen1, zen3 = cpu_model(cpuinfo(23, 1)), cpu_model(cpuinfo(25, 1))
-    assert zen1 == "AMD EPYC (family 23, model 1)" and zen3 == "AMD EPYC (family 25, model 1)"
-    # A run's time estimates one on its own kind only: same name, other kind, other speed.
-    assert zen1 != zen3
-    assert cpu_model("model name\t: Apple M2\n") == "Apple M2"  # no family given: the name
-    monkeypatch.setattr(platform, "processor", lambda: "arm")
-    assert cpu_model("") == "arm"  # no cpuinfo: what platform says
-    if Path("/proc/cpuinfo").exists():  # and on Linux, by default, this machine's
-        assert cpu_model() == cpu_model(Path("/proc/cpuinfo").read_text())
+    # One name, two kinds a factor of two apart in speed: told apart, and the name recoverable.
+    assert cpu_model(cpuinfo(23, 1)) == "AMD EPYC (family 23, model 1)"
+    assert cpu_model(cpuinfo(25, 1)) == "AMD EPYC (family 25, model 1)"
+    assert cpu_name(cpu_model(cpuinfo(23, 1))) == "AMD EPYC" == cpu_name("AMD EPYC")
+    assert cpu_name("Intel(R) Xeon(R) (R) CPU") == "Intel(R) Xeon(R) (R) CPU"  # its own brackets
+    assert cpu_model("model name\t: Apple M2\n") == "Apple M2"  # no kind given: the name
+    monkeypatch.setattr(platform, "processor", lambda: "")
+    monkeypatch.setattr(platform, "machine", lambda: "aarch64")
+    arm = "processor\t: 0\nBogoMIPS\t: 50.00\nCPU implementer\t: 0x41\nCPU part\t: 0xd0c\n\n"
+    assert cpu_model(arm) == "aarch64 (implementer 0x41, part 0xd0c)"  # no name: the machine's
+    assert cpu_name(cpu_model(arm)) == "aarch64"
+    assert cpu_model("") == "aarch64"
+    # A run started before the kind was recorded and resumed after it ran on that name, as far
+    # as anyone knows; one resumed on another kind ran on several.
+    timed_run(tmp_path / "across", 10.0, cpu="AMD EPYC", resumed_on="AMD EPYC (family 23, model 1)")
+    assert RunDir(tmp_path / "across").timing()[0] == "AMD EPYC"
+    timed_run(
+        tmp_path / "two-kinds",
+        10.0,
+        cpu="AMD EPYC (family 25, model 1)",
+        resumed_on="AMD EPYC (family 23, model 1)",
+    )
+    assert RunDir(tmp_path / "two-kinds").timing()[0] == "several"
 
 
 def test_estimates_go_by_runs_of_this_kind_of_processor_else_of_its_name(tmp_path, monkeypatch):
@@ -521,9 +535,14 @@ def test_estimates_go_by_runs_of_this_kind_of_processor_else_of_its_name(tmp_pat
     # A run that recorded the name only (made before the kind was recorded) stands in...
     timed_run(tmp_path / "name-only", 100.0, cpu="Chip")
     assert sweep.time_estimate([cell], tmp_path) == ([100.0], 1, [])
+    assert sweep.estimate_line([cell], tmp_path, cpus=1).endswith(
+        "; for td3 Pendulum-v1 from runs that recorded only this processor's name (Chip), not "
+        "its kind: their pace may not be this machine's"
+    )
     # ...until a run of this very kind has finished: then the kind's runs alone.
     timed_run(tmp_path / "this-kind", 300.0, cpu="Chip (family 1, model 2)")
     assert sweep.time_estimate([cell], tmp_path) == ([300.0], 1, [])
+    assert sweep.estimate_line([cell], tmp_path, cpus=1).endswith("on this processor)")
 
 
 def killed_run(out, cell, at, checkpoint=True):
@@ -572,17 +591,23 @@ def test_the_lines_on_runs_under_way_say_their_pace_and_when_they_are_through(tm
         {"env": "Pendulum-v1", "method": "baseline", "seed": 1, "total_timesteps": 300_000}
     )
     folder = tmp_path / cell.name
-    # Fast while it acts at random (500 steps/s to 25k), then 25 steps/s once it learns: the
-    # pace is today's, read over the last evaluations, not the run's mean (45 steps/s).
+    # Fast while it acts at random (500 steps/s to TD3's learning_starts, 25k), then 25 steps/s
+    # once it learns: the pace is today's, read over the last evaluations since learning
+    # began, not the run's mean (48 steps/s) nor the warm-up's.
     walls = [0, 10, 20, 30, 40, 50, 250, 450, 650, 850, 1050]
     timed_run(folder, 0.0, total=300_000)
     header = (
         "step,return_mean,return_std,episode_lengths,returns,wall_time,in_phase,teacher_steps\n"
     )
-    rows = "".join(f"{5000 * i},-1,0,200,-1,{wall},0,0\n" for i, wall in enumerate(walls))
-    (folder / "evaluations.csv").write_text(header + rows)
-    written = datetime(2026, 12, 22, 9, 0).timestamp()  # its last evaluation, 50k steps
-    os.utime(folder / "evaluations.csv", (written, written))
+
+    def evaluations(upto, last_wall=None):  # the rows to step 5000 * upto
+        walls_now = walls[: upto + 1] if last_wall is None else [*walls[:upto], last_wall]
+        rows = "".join(f"{5000 * i},-1,0,200,-1,{wall},0,0\n" for i, wall in enumerate(walls_now))
+        (folder / "evaluations.csv").write_text(header + rows)
+        os.utime(folder / "evaluations.csv", (written, written))
+
+    written = datetime(2026, 12, 22, 9, 0).timestamp()  # its last evaluation's clock time
+    evaluations(10)  # to 50k steps
     through = written + 250_000 / 25  # 10,000 s to go at 25 steps/s: 11:46
     line = where_line([cell], tmp_path, now=written)
     assert line == (
@@ -590,19 +615,30 @@ def test_the_lines_on_runs_under_way_say_their_pace_and_when_they_are_through(tm
         f"{clock_text(through, written)})"
     )
     assert where_line([cell], tmp_path, until=through + 60, now=written) == line  # in time
-    # Under a deadline it cannot meet: said at once, with where it will stop.
+    # Under a deadline it cannot meet: said as soon as there is a pace, with where it will stop.
     line = where_line([cell], tmp_path, until=written + 3600, now=written)
     assert line.endswith(
         f"(25 steps/s: not through by {clock_text(written + 3600, written)}, stops near step 140,000)"
     )
-    # A run resumed from a checkpoint of yesterday's: its last evaluation is old, so from now.
+    # A run not going now (killed, waiting for a core): its last evaluation is old, so from now.
     later = written + 86_400
     assert where_line([cell], tmp_path, now=later).endswith(
         f"(25 steps/s, done about {clock_text(later + 250_000 / 25, later)})"
     )
-    # A run with one evaluation, or none yet, has no pace to tell.
-    (folder / "evaluations.csv").write_text(header + "0,-1,0,200,-1,0.0,0,0\n")
-    assert where_line([cell], tmp_path, now=written) == f"sweep: {cell.name} at 0 of 300,000 steps"
+    # In its warm-up, or at its first evaluation after it, there is no pace to tell yet.
+    for upto in (3, 5):
+        evaluations(upto)
+        assert where_line([cell], tmp_path, now=written).endswith(
+            f"{5000 * upto:,} of 300,000 steps"
+        )
+    evaluations(6)  # 25k and 30k: 5,000 steps in 200 s
+    assert "(25 steps/s, done about" in where_line([cell], tmp_path, now=written)
+    # Files no run writes (an endless or missing wall time) neither crash the sweep nor tell a pace.
+    for bad in ("inf", "nan", "1e300", ""):
+        evaluations(10, last_wall=bad)
+        assert where_line([cell], tmp_path, now=written).startswith(f"sweep: {cell.name}")
+    (folder / "evaluations.csv").write_text(header + "0,-1,0,200,-1,0.0,0,0\n5000,x\n1,2\n")
+    assert where_line([cell], tmp_path) == f"sweep: {cell.name} (its evaluations cannot be read)"
     (folder / "evaluations.csv").unlink()
     assert where_line([cell], tmp_path) == f"sweep: {cell.name} at 0 of 300,000 steps"
 

@@ -623,7 +623,8 @@ def test_teacher_curves_place_a_part_where_its_model_left_off(tmp_path, capsys):
 
     def card(model, steps):  # an exported model's card: the steps it had in all
         model.parent.mkdir(parents=True, exist_ok=True)
-        model.with_suffix(".json").write_text(json.dumps({"steps": steps, "env_id": "Pendulum-v1"}))
+        record = {"steps": steps, "algorithm": "td3", "env_id": "Pendulum-v1"}
+        model.with_suffix(".json").write_text(json.dumps(record))
 
     teachers = tmp_path / "teachers"
     run(teachers / "part1")
@@ -634,23 +635,30 @@ def test_teacher_curves_place_a_part_where_its_model_left_off(tmp_path, capsys):
     card(tmp_path / "kept" / "start.pt", 250_000)  # outside the folders, by the path given
     run(teachers / "from-kept", init_from=str(tmp_path / "kept" / "start.pt"))
     run(teachers / "lost-start", init_from="runs/gone.pt")  # no card anywhere
-    (teachers / "other-env").mkdir()  # a card of the same name, another env's: not this one
-    (teachers / "other-env" / "gone.json").write_text(json.dumps({"steps": 7, "env_id": "Ant-v4"}))
+    (teachers / "others").mkdir()  # cards of the same name, other models': not this one's
+    for name, record in (("gone", {"env_id": "Ant-v4"}), ("gone2", {"algorithm": "sac"})):
+        record = {"steps": 7, "algorithm": "td3", "env_id": "Pendulum-v1", **record}
+        (teachers / "others" / f"{name}.json").write_text(json.dumps(record))
+    run(teachers / "lost-too", init_from="runs/gone2.pt")
+    run(teachers / "odd-path", init_from="/")  # no file name to look for: not fatal
     (teachers / "broken").mkdir()
     (teachers / "broken" / "config.json").write_text("{")  # left out, not fatal
     (teachers / "broken" / "evaluations.csv").write_text("step\n")
 
     curves = {c.run.name: c for c in training_curves([teachers])}
-    assert sorted(curves) == ["from-kept", "lost-start", "part1", "part2"]
+    assert sorted(curves) == ["from-kept", "lost-start", "lost-too", "odd-path", "part1", "part2"]
     assert list(curves["part1"].steps_in_all) == [0, 5000, 10000]
     assert list(curves["part2"].steps_in_all) == [10_000, 15_000, 20_000]
     assert curves["from-kept"].start == 250_000
-    assert curves["lost-start"].start is None
+    assert (
+        curves["lost-start"].start is curves["lost-too"].start is curves["odd-path"].start is None
+    )
+    assert len(training_curves([teachers, teachers / "part1"])) == 6  # each run once
 
     out = tmp_path / "curves.png"
-    assert main(["teacher", "curves", str(teachers), "--out", str(out)]) == 0
-    said = capsys.readouterr().out
-    assert "4 runs in 1 panel (td3 Pendulum-v1)" in said
+    assert main(["teacher", "curves", str(teachers), "--out", str(tmp_path / "curves")]) == 0
+    said = capsys.readouterr().out  # the file it wrote, named as matplotlib names it
+    assert f"wrote {out}: 6 runs in 1 panel (td3 Pendulum-v1)" in said
     assert "card not found: lost-start" in said
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

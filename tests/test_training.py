@@ -349,7 +349,7 @@ def test_train_cli_jsrl_records_the_teachers_steps(tmp_path):
 
 
 def test_fine_tuning_starts_from_the_model_and_says_so(tmp_path):
-    from snapshotrl.teachers import builtin_teachers, load_teacher
+    from snapshotrl.teachers import builtin_teachers, export_checkpoint, load_teacher
 
     start = builtin_teachers("td3")["Hopper-v4"]
     teacher = load_teacher(start)
@@ -362,6 +362,9 @@ def test_fine_tuning_starts_from_the_model_and_says_so(tmp_path):
     assert model["trained_from"] == f"{start} ({teacher.card['steps']} steps" + (
         f"; {earlier})" if earlier else ")"
     )
+    # Exported from its checkpoint, the model counts the steps it started from in, as its own do.
+    exported = torch.load(export_checkpoint(tmp_path, tmp_path / "exported.pt"), weights_only=True)
+    assert (exported["steps"], exported["trained_from"]) == (model["steps"], model["trained_from"])
     reloaded = load_teacher(tmp_path / "model.pt")
     for obs in np.random.default_rng(0).normal(size=(5, 11)):
         assert np.array_equal(reloaded.policy(obs), teacher.policy(obs)) and reloaded.value(

@@ -203,6 +203,12 @@ def load_initial_networks(
             raise ValueError(
                 f"init_from: {path} has no {name} that fits ({type(error).__name__})"
             ) from None
+    return trained_from(path, saved)
+
+
+def trained_from(path: str, saved: dict[str, Any]) -> tuple[int, str]:
+    """(steps, a one-line history) of the model ``saved``, read from ``path``, that a run
+    started from: what the run's own models add their steps to and record."""
     steps = int(saved.get("steps", 0))
     earlier = saved.get("trained_from") or ""
     return steps, f"{path} ({steps} steps{'; ' + earlier if earlier else ''})"

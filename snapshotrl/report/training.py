@@ -43,11 +43,14 @@ def training_curves(folders: list[str | os.PathLike]) -> list[TrainingCurve]:
     """Every run under ``folders`` (a directory with ``config.json`` and ``evaluations.csv``, at
     any depth), each with the steps its ``init_from`` model had behind it (:func:`model_steps`).
     A run whose files cannot be read is left out; no run at all is an error."""
-    curves = []
+    curves, seen = [], set()
     for folder in folders:
         if not Path(folder).is_dir():
             raise FileNotFoundError(f"{folder}: no such folder")
         for config_path in sorted(Path(folder).rglob(CONFIG)):
+            if config_path.resolve() in seen:  # folders that hold one another: each run once
+                continue
+            seen.add(config_path.resolve())
             run = RunDir(config_path.parent)
             if not run.evaluations.exists():
                 continue
@@ -58,7 +61,9 @@ def training_curves(folders: list[str | os.PathLike]) -> list[TrainingCurve]:
                 continue
             if not steps or not config.get("algorithm") or not config.get("env_id"):
                 continue
-            start = model_steps(config.get("init_from") or "", config["env_id"], folders)
+            start = model_steps(
+                config.get("init_from"), config["algorithm"], config["env_id"], folders
+            )
             curves.append(
                 TrainingCurve(
                     run.root, config["algorithm"], config["env_id"], start, steps, means, stds
@@ -70,14 +75,19 @@ def training_curves(folders: list[str | os.PathLike]) -> list[TrainingCurve]:
     return curves
 
 
-def model_steps(init_from: str, env_id: str, folders: list[str | os.PathLike]) -> int | None:
+def model_steps(
+    init_from: object, algo: str, env_id: str, folders: list[str | os.PathLike]
+) -> int | None:
     """The steps in all that the model ``init_from`` had been trained for: 0 for none, else its
     card's ``steps`` (the JSON beside it), found at the path the run was given (relative to
-    where the command runs) or by name under ``folders``, and of ``env_id``; None if no card
-    is found."""
+    where the command runs) or by name under ``folders``, and of ``algo`` on ``env_id``; None
+    if no such card is found."""
     if not init_from:
         return 0
-    card_name = Path(init_from).with_suffix(".json")
+    try:
+        card_name = Path(str(init_from)).with_suffix(".json")
+    except ValueError:  # "/", ".": no file name to look for
+        return None
     cards = [card_name] + [p for f in folders for p in sorted(Path(f).rglob(card_name.name))]
     for card in cards:
         try:
@@ -85,8 +95,8 @@ def model_steps(init_from: str, env_id: str, folders: list[str | os.PathLike]) -
             steps = record.get("steps")
         except (OSError, ValueError, AttributeError):
             continue
-        if record.get("env_id", env_id) != env_id:  # a card of that name, another env's
-            continue
+        if (record.get("algorithm"), record.get("env_id")) != (algo, env_id):
+            continue  # a card of that name, another model's
         if isinstance(steps, int) and steps >= 0:
             return steps
     return None
@@ -99,6 +109,8 @@ def plot_training(curves: list[TrainingCurve], out: str | os.PathLike) -> Path:
     from ..builtin import shipped
     from .figures import _pyplot
 
+    if not curves:
+        raise ValueError("no training curves to draw")
     plt = _pyplot()
     groups: dict[tuple[str, str], list[TrainingCurve]] = defaultdict(list)
     for curve in curves:
@@ -126,7 +138,7 @@ def plot_training(curves: list[TrainingCurve], out: str | os.PathLike) -> Path:
     for ax in list(axes.flat)[len(groups) :]:
         ax.set_visible(False)
     fig.tight_layout()
-    out = Path(out)
+    out = Path(out) if Path(out).suffix else Path(out).with_suffix(".png")  # as savefig names it
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)

@@ -507,10 +507,22 @@ def seconds_per_step(
 ) -> dict[tuple[str, str], list[float]]:
     """``(algorithm, env id)`` -> the seconds a step of each finished run in ``out`` made on
     this processor (:func:`_finished_here`)."""
+    return _history(out, exclude)[0]
+
+
+def _history(
+    out: str | os.PathLike, exclude: Iterable[str] = ()
+) -> tuple[dict[tuple[str, str], list[float]], set[tuple[str, str]]]:
+    """:func:`seconds_per_step`, and the ``(algorithm, env id)`` pairs whose runs stand in for
+    this processor's kind by its name alone."""
+    here = cpu_model()
     per_step: dict[tuple[str, str], list[float]] = {}
-    for key, _, (_, seconds, steps) in _finished_here(out, exclude):
+    stand_ins: set[tuple[str, str]] = set()
+    for key, _, (cpu, seconds, steps) in _finished_here(out, exclude):
         per_step.setdefault(key, []).append(seconds / steps)
-    return per_step
+        if cpu != here:
+            stand_ins.add(key)
+    return per_step, stand_ins
 
 
 # A run tells how fast this machine goes today once it is this far through its steps (past its
@@ -591,11 +603,12 @@ def resumes_from(run: RunDir) -> int:
 
 def time_estimate(
     cells: Iterable[Cell], out: str | os.PathLike
-) -> tuple[list[float], int, list[str]]:
+) -> tuple[list[float], int, list[str], list[str]]:
     """How long each cell still to run (new, or to resume) would take on this processor
-    (:func:`seconds_left`). Returns those seconds, the finished runs that went into them, and
-    the ``algo env`` pairs with no such run to go by (their cells not counted)."""
-    per_step = seconds_per_step(out)
+    (:func:`seconds_left`). Returns those seconds, the finished runs that went into them, the
+    ``algo env`` pairs with no such run to go by (their cells not counted), and those whose
+    runs recorded only this processor's name, not its kind."""
+    per_step, stand_ins = _history(out)
     times, used, missing = [], set(), []
     for cell in cells:
         if status(cell, out) not in ("new", "started"):
@@ -608,7 +621,8 @@ def time_estimate(
         times.append(seconds)
         used.add(key)
     runs = sum(len(per_step[key]) for key in used)
-    return times, runs, sorted(set(missing))
+    named_only = [f"{algo} {env}" for algo, env in sorted(used & stand_ins, key=str)]
+    return times, runs, sorted(set(missing)), named_only
 
 
 # --until starts a run only if its estimate times this fits: runs of one kind on one processor
@@ -745,8 +759,7 @@ WAITS = "waits for a core that a run with nothing to estimate its time from hold
 def estimate_line(cells: Iterable[Cell], out: str | os.PathLike, cpus: int | None) -> str:
     """``time: about 19.3 h of one core, 9.6 h at 2 at a time (from 12 finished runs in
     results/reproduction on this processor)``; "" with nothing to say."""
-    cells = list(cells)
-    times, runs, missing = time_estimate(cells, out)
+    times, runs, missing, named_only = time_estimate(cells, out)
     line = ""
     if times:
         line = f"time: about {_duration(sum(times))} of one core"
@@ -755,14 +768,11 @@ def estimate_line(cells: Iterable[Cell], out: str | os.PathLike, cpus: int | Non
             wall = max(sum(times) / at_once, max(times))
             line += f", {_duration(wall)} at {at_once} at a time"
         line += f" (from {runs} finished run{'s' if runs != 1 else ''} in {out} on this processor)"
-        here = cpu_model()
-        wanted = {(c.algo, c.settings["env_id"]) for c in cells}
-        stand_ins = {k for k, _, t in _finished_here(out) if t[0] != here and k in wanted}
-        if stand_ins:
-            named = ", ".join(f"{algo} {env}" for algo, env in sorted(stand_ins, key=str))
+        if named_only:
             line += (
-                f"; for {named} from runs that recorded only this processor's name "
-                f"({cpu_name(here)}), not its kind: their pace may not be this machine's"
+                f"; for {', '.join(named_only)} from runs that recorded only this processor's "
+                f"name ({cpu_name(cpu_model())}), not its kind: their pace may not be this "
+                "machine's"
             )
     if missing:
         line += (

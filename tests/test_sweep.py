@@ -476,7 +476,7 @@ def test_a_sweep_says_how_long_its_runs_will_take_from_the_runs_done_here(tmp_pa
     settings = {"total_timesteps": 3000, "checkpoint_every": 500}
     cells = [Cell(c.algo, {**c.settings, **settings}, None, tag=c.tag) for c in cells]
     killed_run(tmp_path, cells[0], at=1000)  # killed at 1000 of 3000: 2000 to go
-    times, runs, missing = time_estimate(cells, tmp_path)
+    times, runs, missing, _ = time_estimate(cells, tmp_path)
     assert times == pytest.approx([2000 * 0.3, 3000 * 0.3]) and runs == 3
     assert missing == ["td3 Hopper-v4"]
     line = estimate_line(cells, tmp_path, cpus=2)
@@ -531,17 +531,17 @@ def test_estimates_go_by_runs_of_this_kind_of_processor_else_of_its_name(tmp_pat
     monkeypatch.setattr(sweep, "cpu_model", lambda: "Chip (family 1, model 2)")
     (cell,) = grid({"env": "Pendulum-v1", "method": "baseline", "seed": 1, "total_timesteps": 1000})
     timed_run(tmp_path / "other-kind", 900.0, cpu="Chip (family 9, model 9)")  # never this one
-    assert sweep.time_estimate([cell], tmp_path)[1:] == (0, ["td3 Pendulum-v1"])
+    assert sweep.time_estimate([cell], tmp_path)[1:] == (0, ["td3 Pendulum-v1"], [])
     # A run that recorded the name only (made before the kind was recorded) stands in...
     timed_run(tmp_path / "name-only", 100.0, cpu="Chip")
-    assert sweep.time_estimate([cell], tmp_path) == ([100.0], 1, [])
+    assert sweep.time_estimate([cell], tmp_path) == ([100.0], 1, [], ["td3 Pendulum-v1"])
     assert sweep.estimate_line([cell], tmp_path, cpus=1).endswith(
         "; for td3 Pendulum-v1 from runs that recorded only this processor's name (Chip), not "
         "its kind: their pace may not be this machine's"
     )
     # ...until a run of this very kind has finished: then the kind's runs alone.
     timed_run(tmp_path / "this-kind", 300.0, cpu="Chip (family 1, model 2)")
-    assert sweep.time_estimate([cell], tmp_path) == ([300.0], 1, [])
+    assert sweep.time_estimate([cell], tmp_path) == ([300.0], 1, [], [])
     assert sweep.estimate_line([cell], tmp_path, cpus=1).endswith("on this processor)")
 
 

@@ -205,7 +205,13 @@ def _parser() -> argparse.ArgumentParser:
     teacher_train.add_argument("--out", required=True, help="directory of the teacher's run")
     teacher_train.add_argument(
         "--init-from",
-        help="TD3 and SAC: fine-tune this model of the same algorithm and env (fresh replay buffer)",
+        help="TD3 and SAC: fine-tune this model of the same algorithm and env (fresh replay buffer "
+        "unless --init-buffer)",
+    )
+    teacher_train.add_argument(
+        "--init-buffer",
+        help="TD3 and SAC: start the replay buffer with this sample of the earlier run's "
+        "(NAME.buffer.npz, written by `teacher export --buffer N`)",
     )
     teacher_train.add_argument(
         "--best",
@@ -255,6 +261,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     teacher_export.add_argument(
         "--episodes", type=_positive, default=10, help="evaluation episodes for the card"
+    )
+    teacher_export.add_argument(
+        "--buffer",
+        type=_positive,
+        metavar="N",
+        help="TD3 and SAC: also write N transitions drawn from the run's replay buffer (its "
+        "checkpoint's) to OUT's NAME.buffer.npz, for a run going on from OUT (--init-buffer); "
+        "50000 kept TD3 from falling away on Swimmer-v4",
     )
     return parser
 
@@ -533,10 +547,17 @@ def _teacher_train(args: argparse.Namespace) -> None:
 
     _, train = algorithm(args.algo)
     settings = {**_run_settings(args), "out": args.out}
-    if args.init_from:
-        if "init_from" not in config_type(args.algo).__dataclass_fields__:
-            raise ValueError(f"--init-from fine-tunes TD3 and SAC models, not {args.algo}")
-        settings["init_from"] = args.init_from
+    for flag in ("init_from", "init_buffer"):
+        if getattr(args, flag):
+            if flag not in config_type(args.algo).__dataclass_fields__:
+                raise ValueError(f"--{flag.replace('_', '-')} is for TD3 and SAC, not {args.algo}")
+            settings[flag] = getattr(args, flag)
+    if args.init_from and not args.init_buffer and not args.resume:
+        print(
+            "note: going on from --init-from with an empty replay buffer; TD3 and SAC tend to "
+            "fall away from the model in their first updates (give --init-buffer, written by "
+            "`teacher export --buffer N`)"
+        )
     config = make_config(args.algo, settings)
     if not args.resume:
         check_can_start(config, args.algo, Path(args.out))  # before its directory is touched
@@ -643,9 +664,12 @@ def _teacher_export(args: argparse.Namespace) -> None:
     import torch
 
     from .runs import RunDir
-    from .teachers import export_checkpoint, load_teacher, write_card
+    from .teachers import export_buffer, export_checkpoint, load_teacher, write_card
 
     model = export_checkpoint(args.run, args.out, best=args.best, step=args.step)
+    if args.buffer:
+        sample, count = export_buffer(args.run, model, args.buffer)
+        print(f"{sample}: {count:,} transitions of {args.run}'s replay buffer")
     saved = torch.load(model, weights_only=True)
     teacher = load_teacher(model, env_id=saved["env_id"])
     card = write_card(

@@ -527,6 +527,33 @@ def export_checkpoint(
     return out
 
 
+def export_buffer(
+    run_dir: str | os.PathLike, model: str | os.PathLike, transitions: int
+) -> tuple[Path, int]:
+    """Write ``transitions`` transitions drawn from a TD3 or SAC run's replay buffer (its
+    latest checkpoint's) next to the model exported from it, as ``NAME.buffer.npz``: what a
+    run going on from that model starts its buffer with (``init_buffer``). Returns the file
+    and how many it holds (all the buffer's, if it has fewer)."""
+    from .algos.buffer import SAMPLE_SUFFIX, write_sample
+
+    run = RunDir(run_dir)
+    config = run.read_config() or {}
+    if config.get("algorithm") not in ("td3", "sac"):
+        raise TeacherError(
+            f"{run.root} is a {config.get('algorithm') or 'unknown'} run: only TD3 and SAC runs "
+            "keep a replay buffer"
+        )
+    if not run.checkpoint.exists():
+        raise TeacherError(f"{run.root} has no checkpoint.pt, which holds its replay buffer")
+    state = torch.load(run.checkpoint, weights_only=True, map_location="cpu")
+    path = Path(model).with_suffix(SAMPLE_SUFFIX)
+    try:
+        count = write_sample(state["buffer"], path, transitions, config["env_id"])
+    except ValueError as error:
+        raise TeacherError(f"{run.root}: {error}") from None
+    return path, count
+
+
 def _started_from(run_dir: Path, init_from: str) -> tuple[int, str]:
     """(steps, history) of the model a run went on from with ``--init-from`` (none: 0, ""),
     for a model exported from its checkpoint, which keeps only the run's own steps."""

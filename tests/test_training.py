@@ -400,6 +400,107 @@ def test_sac_fine_tuning_goes_on_with_the_models_networks_and_entropy_coefficien
     assert torch.load(fixed, weights_only=True)["log_alpha"].item() == pytest.approx(np.log(0.2))
 
 
+@pytest.mark.parametrize("algo", [td3, sac])
+def test_a_run_going_on_from_a_model_starts_with_a_sample_of_its_runs_buffer(tmp_path, algo):
+    first = tmp_path / "first"
+    algo.train(tiny(algo, total_timesteps=600, seed=4, out=str(first)))
+    argv = ["teacher", "export", str(first), "--best", "--buffer", "250", "--episodes", "1"]
+    assert main([*argv, "--out", str(tmp_path / "part1.pt")]) == 0
+    sample = tmp_path / "part1.buffer.npz"
+    old = torch.load(first / "checkpoint.pt", weights_only=True)["buffer"]
+    with np.load(sample) as data:
+        assert str(data["env_id"]) == "Hopper-v4" and data["obs"].dtype == np.float16
+        drawn = data["obs"].astype(np.float32)
+    # 250 distinct transitions of the 600, each one of the buffer's rows (to float16's precision)
+    distance = np.abs(drawn[:, None, :] - old["obs"].numpy()[None, :, :]).max(axis=2)
+    rows_found = distance.argmin(axis=1)
+    assert len(set(rows_found)) == 250 and np.allclose(distance.min(axis=1), 0.0, atol=0.02)
+
+    part2 = tmp_path / "part2"
+    settings = {"init_from": str(tmp_path / "part1.pt"), "init_buffer": str(sample)}
+    algo.train(tiny(algo, total_timesteps=300, seed=4, out=str(part2), **settings))
+    buffer = torch.load(part2 / "checkpoint.pt", weights_only=True)["buffer"]
+    assert buffer["size"] == 250 + 300
+    assert np.allclose(buffer["obs"][:250].numpy(), drawn)  # the sample first, oldest first
+    # Extended on resume, the run goes on with its checkpoint's buffer, not the sample again.
+    algo.train(tiny(algo, total_timesteps=600, seed=4, out=str(part2), **settings), resume=True)
+    buffer = torch.load(part2 / "checkpoint.pt", weights_only=True)["buffer"]
+    assert buffer["size"] == 250 + 600
+    assert json.loads((part2 / "config.json").read_text())["init_buffer"] == str(sample)
+
+
+def test_buffer_samples_keep_values_beyond_float16_and_hold_at_most_the_buffer(tmp_path):
+    from snapshotrl.algos.buffer import ReplayBuffer, read_sample, write_sample
+
+    buffer = ReplayBuffer(10, obs_dim=2, act_dim=1)
+    for i in range(4):
+        buffer.add([i, 1e6 + i], [0.5], 0.25 * i, [i + 1, 2e6], 0.0)
+    path = tmp_path / "s.buffer.npz"
+    assert write_sample(buffer.state_dict(), path, 100, "Pendulum-v1") == 4
+    arrays = read_sample(path, "Pendulum-v1", obs_dim=2, act_dim=1)
+    assert np.array_equal(arrays["obs"], buffer.arrays["obs"][:4])  # float32 kept: 1e6 > 65504
+    assert np.array_equal(arrays["rewards"], [0.0, 0.25, 0.5, 0.75])
+    with np.load(path) as data:
+        assert data["obs"].dtype == np.float32 and data["rewards"].dtype == np.float16
+    with pytest.raises(ValueError, match="empty"):
+        write_sample(ReplayBuffer(5, 2, 1).state_dict(), path, 3, "Pendulum-v1")
+
+
+def _sample_file(path, **changes):
+    arrays = {
+        "env_id": np.array("Hopper-v4"),
+        "obs": np.zeros((3, 11), np.float16),
+        "actions": np.zeros((3, 3), np.float16),
+        "rewards": np.zeros(3, np.float16),
+        "next_obs": np.zeros((3, 11), np.float16),
+        "terminated": np.zeros(3, np.float16),
+    }
+    arrays.update(changes)
+    np.savez(path, **{k: v for k, v in arrays.items() if v is not None})
+    return path
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"env_id": np.array("Walker2d-v4")}, "another env, not Hopper-v4"),
+        (
+            {"obs": np.zeros((3, 17), np.float16)},
+            "obs is float16 \\(3, 17\\), not float \\(3, 11\\)",
+        ),
+        ({"actions": np.zeros((3, 3), np.int64)}, "actions is int64"),
+        ({"rewards": np.array([0.0, np.nan, 1.0])}, "rewards holds values that are not finite"),
+        ({"terminated": None}, "not a replay-buffer sample \\(KeyError\\)"),
+        (
+            {"obs": np.array([None] * 3, dtype=object)},
+            "not a replay-buffer sample \\(ValueError\\)",
+        ),
+        ("text", "not a replay-buffer sample"),
+        ("missing", "init_buffer: no file at"),
+    ],
+)
+def test_buffer_samples_that_do_not_fit_are_refused_in_one_line(tmp_path, changes, message):
+    path = tmp_path / "s.buffer.npz"
+    if changes == "text":
+        path.write_text("not a sample")
+    elif changes != "missing":
+        _sample_file(path, **changes)
+    config = tiny(td3, total_timesteps=300, init_buffer=str(path), out=str(tmp_path / "run"))
+    with pytest.raises((ValueError, FileNotFoundError), match=message):
+        td3.train(config)
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
+def test_buffers_are_exported_from_td3_and_sac_runs_only(tmp_path, capsys):
+    ppo.train(tiny(ppo, out=str(tmp_path / "ppo")))
+    argv = ["teacher", "export", str(tmp_path / "ppo"), "--best", "--buffer", "10"]
+    assert main([*argv, "--out", str(tmp_path / "p.pt")]) == 2
+    assert "ppo run: only TD3 and SAC runs keep a replay buffer" in capsys.readouterr().err
+    argv = ["teacher", "train", "--algo", "ppo", "--env", "Hopper-v4", "--init-buffer", "x.npz"]
+    assert main([*argv, "--out", str(tmp_path / "t")]) == 2
+    assert "--init-buffer is for TD3 and SAC, not ppo" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     "env_id, source, message",
     [

@@ -1,11 +1,22 @@
-"""The replay buffer of the off-policy algorithms (TD3, SAC)."""
+"""The replay buffer of the off-policy algorithms (TD3, SAC), and samples of it kept in a file.
+
+A sample file (``NAME.buffer.npz``, written by ``snapshotrl teacher export --buffer N``) holds
+transitions drawn uniformly from a run's replay buffer. A run that goes on from the run's model
+with ``init_from`` can start its buffer with them (``init_buffer``): without the old transitions
+TD3 and SAC fall away from a trained model in their first few thousand updates
+(docs/experiments.md, "Training a teacher in parts").
+"""
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
 import torch
+
+SAMPLE_SUFFIX = ".buffer.npz"
+FLOAT16_MAX = float(np.finfo(np.float16).max)
 
 
 class ReplayBuffer:
@@ -47,6 +58,11 @@ class ReplayBuffer:
             for name, t in self.tensors.items()
         }
 
+    def extend(self, arrays: dict[str, np.ndarray]) -> None:
+        """Add transitions (``FIELDS`` arrays, oldest first), as that many :meth:`add` calls."""
+        for i in range(len(arrays["rewards"])):
+            self.add(*(arrays[name][i] for name in self.FIELDS))
+
     def state_dict(self) -> dict[str, Any]:
         """The stored transitions, oldest first (so a buffer of another capacity can take them)."""
         order = np.arange(self.size)
@@ -72,3 +88,65 @@ class ReplayBuffer:
             chronological = state[name][size - kept :].numpy()
             self.arrays[name][:kept] = np.roll(chronological, shift, axis=0)
         self.size, self.position = kept, shift or kept % self.capacity
+
+
+def write_sample(
+    state: dict[str, Any],
+    path: str | os.PathLike,
+    transitions: int,
+    env_id: str,
+    seed: int = 0,
+) -> int:
+    """Write ``transitions`` transitions drawn without replacement from a buffer's
+    :meth:`ReplayBuffer.state_dict` (all of them if it holds fewer) to ``path``, an ``.npz``
+    that needs no pickle to read. Each field is float16 when all its values fit one (half the
+    size; a training aid, not a record), float32 otherwise. Returns how many it wrote."""
+    size = int(state["size"])
+    if size == 0:
+        raise ValueError("the replay buffer is empty: nothing to sample")
+    count = min(int(transitions), size)
+    index = np.sort(np.random.default_rng(seed).choice(size, count, replace=False))
+    arrays: dict[str, np.ndarray] = {"env_id": np.array(env_id)}
+    for name in ReplayBuffer.FIELDS:
+        values = np.asarray(state[name][:size])[index]
+        fits = np.abs(values).max(initial=0.0) <= FLOAT16_MAX
+        arrays[name] = values.astype(np.float16 if fits else np.float32)
+    tmp = f"{os.fspath(path)}.tmp.npz"  # np.savez adds .npz to a name without it
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+    return count
+
+
+def read_sample(path: str | os.PathLike, env_id: str, obs_dim: int, act_dim: int) -> dict:
+    """The transitions of a sample file, as float32 arrays, checked against the run's env and
+    shapes; a one-line ``ValueError`` for a file that is not one."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {name: data[name] for name in ("env_id", *ReplayBuffer.FIELDS)}
+    except FileNotFoundError:
+        raise FileNotFoundError(f"init_buffer: no file at {path}") from None
+    except Exception as error:  # not a zip, a field missing, an object array
+        raise ValueError(
+            f"init_buffer: {path} is not a replay-buffer sample ({type(error).__name__}); "
+            "write one with `snapshotrl teacher export RUN --buffer N`"
+        ) from None
+    if str(arrays.pop("env_id")) != env_id:
+        raise ValueError(f"init_buffer: {path} holds transitions of another env, not {env_id}")
+    count = len(arrays["rewards"])
+    shapes = {
+        "obs": (count, obs_dim),
+        "actions": (count, act_dim),
+        "rewards": (count,),
+        "next_obs": (count, obs_dim),
+        "terminated": (count,),
+    }
+    for name, shape in shapes.items():
+        if arrays[name].shape != shape or arrays[name].dtype.kind != "f":
+            raise ValueError(
+                f"init_buffer: {path}'s {name} is {arrays[name].dtype} {arrays[name].shape}, "
+                f"not float {shape}"
+            )
+        if not np.isfinite(arrays[name]).all():
+            raise ValueError(f"init_buffer: {path}'s {name} holds values that are not finite")
+        arrays[name] = arrays[name].astype(np.float32)
+    return arrays

@@ -184,8 +184,11 @@ class TD3Config(RunConfig):
     """noise clip parameter of the target policy smoothing regularization"""
     init_from: str = setting("", kind=IDENTITY)
     """fine-tune the actor and critics of this TD3 model.pt (same env): targets start as copies,
-    optimizers and replay buffer fresh, and the learning_starts steps act with the loaded actor
-    and exploration noise instead of at random"""
+    optimizers fresh, the replay buffer fresh or init_buffer's, and the learning_starts steps act
+    with the loaded actor and exploration noise instead of at random"""
+    init_buffer: str = setting("", kind=IDENTITY)
+    """start the replay buffer with the transitions of this sample file (NAME.buffer.npz, from
+    `teacher export --buffer N`), as a run going on from init_from should"""
 
 
 @dataclass
@@ -217,9 +220,12 @@ class SACConfig(RunConfig):
     """automatic tuning of the entropy coefficient"""
     init_from: str = setting("", kind=IDENTITY)
     """fine-tune the actor and critics of this SAC model.pt (same env): targets start as copies,
-    optimizers and replay buffer fresh, the entropy coefficient where the model left it (alpha
-    for models saved before it was kept), and the learning_starts steps act with the loaded
-    actor instead of at random"""
+    optimizers fresh, the replay buffer fresh or init_buffer's, the entropy coefficient where the
+    model left it (alpha for models saved before it was kept), and the learning_starts steps act
+    with the loaded actor instead of at random"""
+    init_buffer: str = setting("", kind=IDENTITY)
+    """start the replay buffer with the transitions of this sample file (NAME.buffer.npz, from
+    `teacher export --buffer N`), as a run going on from init_from should"""
 
 
 @dataclass

@@ -21,7 +21,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from snapshotrl.algos import checkpoint, envs, evaluation, run_files, torch_utils
-from snapshotrl.algos.buffer import ReplayBuffer
+from snapshotrl.algos.buffer import ReplayBuffer, read_sample
 from snapshotrl.algos.config import SACConfig
 from snapshotrl.algos.ensemble import CriticEnsemble, critic_stats
 from snapshotrl.dataset import SnapshotDataset
@@ -241,6 +241,8 @@ def train(
 
     # Sized by buffer_size alone (numpy allocates lazily), so a run extended on resume keeps it.
     buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, config.device)
+    if config.init_buffer:  # on resume, the checkpoint's buffer replaces these
+        buffer.extend(read_sample(config.init_buffer, config.env_id, obs_dim, act_dim))
 
     def act(obs: np.ndarray) -> np.ndarray:  # the deterministic action, for evaluation
         with torch.no_grad():

@@ -267,8 +267,8 @@ def _parser() -> argparse.ArgumentParser:
         type=_positive,
         metavar="N",
         help="TD3 and SAC: also write N transitions drawn from the run's replay buffer (its "
-        "checkpoint's) to OUT's NAME.buffer.npz, for a run going on from OUT (--init-buffer); "
-        "50000 kept TD3 from falling away on Swimmer-v4",
+        "checkpoint's) to OUT's NAME.buffer.npz, for a run going on from OUT (--init-buffer; "
+        "docs/experiments.md, 'Training a teacher in parts')",
     )
     return parser
 

@@ -331,6 +331,9 @@ def test_runs_are_known_by_their_config_not_their_directory_name(tmp_path):
     write_run(
         root, "Hopper-v4", "baseline", 1, curve, config={"init_from": "teacher.pt"}
     )  # a teacher's fine-tuning
+    write_run(
+        root, "Hopper-v4", "baseline", 2, curve, config={"init_buffer": "teacher.buffer.npz"}
+    )  # a run that started with another run's transitions
     runs = report.find_runs([root])
     assert sorted(r.variant for r in runs) == ["s3rl", "s3rl [K3]"]
     assert all(r.finished for r in runs)

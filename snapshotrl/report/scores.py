@@ -207,8 +207,10 @@ def _runs_under(root: Path) -> Iterator[tuple[Run, dict[str, tuple[str, Any]]]]:
         config = run_dir.read_config()
         if config is None:
             raise ValueError(f"{config_path} cannot be read as a JSON object")
-        if "algorithm" not in config or "method" not in config or config.get("init_from"):
-            continue  # a teacher's (fine-tuning) run, or not one of ours
+        if "algorithm" not in config or "method" not in config:
+            continue  # not one of ours
+        if config.get("init_from") or config.get("init_buffer"):
+            continue  # a teacher's (fine-tuning) run, or one that started with another's data
         yield _read_run(run_dir, config)
 
 

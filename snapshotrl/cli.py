@@ -266,9 +266,10 @@ def _parser() -> argparse.ArgumentParser:
         "--buffer",
         type=_positive,
         metavar="N",
-        help="TD3 and SAC: also write N transitions drawn from the run's replay buffer (its "
-        "checkpoint's) to OUT's NAME.buffer.npz, for a run going on from OUT (--init-buffer; "
-        "docs/experiments.md, 'Training a teacher in parts')",
+        help="TD3 and SAC: also write N transitions (all, if it holds fewer) drawn from the "
+        "run's replay buffer, its checkpoint's, beside OUT as NAME.buffer.npz: what a run going "
+        "on from OUT starts with (--init-buffer; docs/experiments.md, 'Training a teacher in "
+        "parts')",
     )
     return parser
 
@@ -339,6 +340,11 @@ def _run_settings(args: argparse.Namespace) -> dict:
         for f in RunConfig.__dataclass_fields__
         if f != "out" and hasattr(args, f)
     }
+    for flag in ("init_from", "init_buffer"):  # teacher train's flags of TD3 and SAC
+        if getattr(args, flag, None):
+            if flag not in config_type(args.algo).__dataclass_fields__:
+                raise ValueError(f"--{flag.replace('_', '-')} is for TD3 and SAC, not {args.algo}")
+            given[flag] = getattr(args, flag)
     extra = parse_assignments(args.set)
     if getattr(args, "learning_starts_flag", None) is not None:
         extra.setdefault("learning_starts", args.learning_starts_flag)
@@ -539,7 +545,6 @@ def _teacher_train(args: argparse.Namespace) -> None:
 
     import torch
 
-    from .algos.config import config_type
     from .algos.run_files import stopping
     from .experiment import algorithm, check_can_start, make_config
     from .runs import RunDir
@@ -547,12 +552,7 @@ def _teacher_train(args: argparse.Namespace) -> None:
 
     _, train = algorithm(args.algo)
     settings = {**_run_settings(args), "out": args.out}
-    for flag in ("init_from", "init_buffer"):
-        if getattr(args, flag):
-            if flag not in config_type(args.algo).__dataclass_fields__:
-                raise ValueError(f"--{flag.replace('_', '-')} is for TD3 and SAC, not {args.algo}")
-            settings[flag] = getattr(args, flag)
-    if args.init_from and not args.init_buffer and not args.resume:
+    if settings.get("init_from") and not settings.get("init_buffer") and not args.resume:
         print(
             "note: going on from --init-from with an empty replay buffer; TD3 and SAC tend to "
             "fall away from the model in their first updates (give --init-buffer, written by "
@@ -666,9 +666,15 @@ def _teacher_export(args: argparse.Namespace) -> None:
     from .runs import RunDir
     from .teachers import export_buffer, export_checkpoint, load_teacher, write_card
 
-    model = export_checkpoint(args.run, args.out, best=args.best, step=args.step)
+    if args.buffer:  # first: a run without a buffer is refused before anything is written
+        sample, count = export_buffer(args.run, args.out, args.buffer)
+    try:
+        model = export_checkpoint(args.run, args.out, best=args.best, step=args.step)
+    except BaseException:
+        if args.buffer:
+            sample.unlink(missing_ok=True)
+        raise
     if args.buffer:
-        sample, count = export_buffer(args.run, model, args.buffer)
         print(f"{sample}: {count:,} transitions of {args.run}'s replay buffer")
     saved = torch.load(model, weights_only=True)
     teacher = load_teacher(model, env_id=saved["env_id"])
@@ -725,11 +731,15 @@ def _stdout_reader_left() -> bool:
 def _how_to_go_on(args: argparse.Namespace) -> str:
     import shlex
 
+    from .algos.config import config_type
+
     again = "the same command" + ("" if args.resume else " with --resume")
+    keeps_buffer = "init_buffer" in config_type(getattr(args, "algo", "ppo")).__dataclass_fields__
     later = (
         f" (its teacher is written when the run is through; `snapshotrl teacher export "
-        f"{shlex.quote(args.out)}{' --best' if args.best else ''} --out teacher.pt` writes one "
-        "from it now)"
+        f"{shlex.quote(args.out)}{' --best' if args.best else ''}"
+        f"{' --buffer 50000' if keeps_buffer else ''} --out teacher.pt` writes one from it now"
+        f"{', and the sample of its replay buffer a next part starts with' if keeps_buffer else ''})"
         if args.command == "teacher"
         else ""
     )

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 
 from . import builtin
 from .algos import config as algo_config
@@ -167,6 +168,11 @@ def check_can_start(config: Any, algo: str, run_dir: Path) -> None:
 
     with gym.make(config.env_id, **config.env_kwargs) as env:
         require_box_actions(env, algo)
+        if getattr(config, "init_buffer", ""):  # read again by the run: a few MB
+            from .algos.buffer import read_sample
+
+            dims = (int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape)))
+            read_sample(config.init_buffer, config.env_id, *dims)
     check_device(config.device)
     if config.track and importlib.util.find_spec("wandb") is None:
         raise MissingDependencyError("--track needs Weights & Biases: pip install wandb")

@@ -275,6 +275,12 @@ def grid(spec: dict[str, Any]) -> list[Cell]:
             "a sweep needs env = [...] (env ids)"
             + (f"; {near[0]!r} is not a setting" if near else "")
         )
+    fine_tuning = sorted({"init_from", "init_buffer"} & set(spec))
+    if fine_tuning:  # a run of them is a teacher's part, named and reported as none of a sweep's
+        raise ValueError(
+            f"{fine_tuning[0]}: a sweep runs students from scratch; go on from a model with "
+            "`snapshotrl teacher train --init-from MODEL --init-buffer SAMPLE`"
+        )
     spec.setdefault("method", "s3rl")
     spec.setdefault("seed", 1)
     teacher_given = "teacher" in spec

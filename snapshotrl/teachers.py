@@ -535,10 +535,15 @@ def export_buffer(
     run going on from that model starts its buffer with (``init_buffer``). Returns the file
     and how many it holds (all the buffer's, if it has fewer)."""
     from .algos.buffer import SAMPLE_SUFFIX, write_sample
+    from .algos.config import ALGORITHMS, config_type
 
     run = RunDir(run_dir)
     config = run.read_config() or {}
-    if config.get("algorithm") not in ("td3", "sac"):
+    algorithm = config.get("algorithm")
+    if (
+        algorithm not in ALGORITHMS
+        or "init_buffer" not in config_type(algorithm).__dataclass_fields__
+    ):
         raise TeacherError(
             f"{run.root} is a {config.get('algorithm') or 'unknown'} run: only TD3 and SAC runs "
             "keep a replay buffer"

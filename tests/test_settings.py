@@ -198,4 +198,5 @@ def test_committed_results_hold_no_machine_paths():
     for path in root.rglob("config.json"):
         config = json.loads(path.read_text())
         assert "out" not in config, path
-        assert not str(config.get("init_from", "")).startswith("/"), path
+        for setting in ("init_from", "init_buffer"):
+            assert not str(config.get(setting, "")).startswith("/"), (path, setting)

@@ -77,6 +77,8 @@ def test_the_grid_has_each_run_once_and_names_its_variants():
         ({"env": "Hopper-v4", "learning_rate": "fast"}, "learning_rate must be a number"),
         ({"env": "Hopper-v4", "progress": "yes"}, "progress must be true or false"),
         ({"env": "Hopper-v4", "seed": []}, "empty"),
+        ({"env": "Hopper-v4", "init_buffer": ["a.npz", "b.npz"]}, "init_buffer: a sweep runs"),
+        ({"env": "Hopper-v4", "init_from": "m.pt"}, "init_from: a sweep runs students"),
     ],
 )
 def test_bad_sweeps_fail_before_anything_runs(spec, message):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 import gymnasium as gym
 import numpy as np
@@ -251,6 +252,8 @@ def test_train_stopped_by_ctrl_c_says_how_to_go_on(tmp_path, monkeypatch, capsys
     monkeypatch.chdir(tmp_path)
     assert main([*shlex.split(printed)[1:], "--episodes", "1"]) == 0
     assert json.loads((tmp_path / "teacher.json").read_text())["steps"] == 300
+    with np.load(tmp_path / "teacher.buffer.npz") as sample:  # all 300 of its transitions
+        assert sample["rewards"].shape == (300,)
 
 
 def test_a_second_ctrl_c_does_not_wait_for_the_step():
@@ -414,7 +417,8 @@ def test_a_run_going_on_from_a_model_starts_with_a_sample_of_its_runs_buffer(tmp
     # 250 distinct transitions of the 600, each one of the buffer's rows (to float16's precision)
     distance = np.abs(drawn[:, None, :] - old["obs"].numpy()[None, :, :]).max(axis=2)
     rows_found = distance.argmin(axis=1)
-    assert len(set(rows_found)) == 250 and np.allclose(distance.min(axis=1), 0.0, atol=0.02)
+    assert np.allclose(distance.min(axis=1), 0.0, atol=0.02)
+    assert (np.diff(rows_found) > 0).all()  # 250 distinct rows, oldest first
 
     part2 = tmp_path / "part2"
     settings = {"init_from": str(tmp_path / "part1.pt"), "init_buffer": str(sample)}
@@ -445,6 +449,18 @@ def test_buffer_samples_keep_values_beyond_float16_and_hold_at_most_the_buffer(t
     with pytest.raises(ValueError, match="empty"):
         write_sample(ReplayBuffer(5, 2, 1).state_dict(), path, 3, "Pendulum-v1")
 
+    # From a full buffer that went round: its newest 5, oldest first; into a smaller buffer,
+    # the newest of them.
+    wrapped = ReplayBuffer(5, obs_dim=1, act_dim=1)
+    for i in range(8):
+        wrapped.add([i], [0.0], i, [i + 1], 0.0)
+    assert write_sample(wrapped.state_dict(), path, 5, "Pendulum-v1") == 5
+    arrays = read_sample(path, "Pendulum-v1", obs_dim=1, act_dim=1)
+    assert arrays["rewards"].tolist() == [3, 4, 5, 6, 7]
+    small = ReplayBuffer(3, obs_dim=1, act_dim=1)
+    small.extend(arrays)
+    assert sorted(small.arrays["rewards"].tolist()) == [5, 6, 7] and small.size == 3
+
 
 def _sample_file(path, **changes):
     arrays = {
@@ -463,32 +479,40 @@ def _sample_file(path, **changes):
 @pytest.mark.parametrize(
     "changes, message",
     [
-        ({"env_id": np.array("Walker2d-v4")}, "another env, not Hopper-v4"),
+        ({"env_id": np.array("Walker2d-v4")}, "transitions of Walker2d-v4, not of Hopper-v4"),
+        ({"env_id": np.array(["Hopper-v4"])}, "transitions of \\['Hopper-v4'\\], not of"),
+        ({"rewards": np.float16(1.0)}, "holds no transitions \\(rewards \\(\\)\\)"),
+        ({"rewards": np.zeros(0, np.float16)}, "holds no transitions"),
         (
             {"obs": np.zeros((3, 17), np.float16)},
             "obs is float16 \\(3, 17\\), not float \\(3, 11\\)",
         ),
         ({"actions": np.zeros((3, 3), np.int64)}, "actions is int64"),
         ({"rewards": np.array([0.0, np.nan, 1.0])}, "rewards holds values that are not finite"),
-        ({"terminated": None}, "not a replay-buffer sample \\(KeyError\\)"),
+        ({"terminated": None}, "not a replay-buffer sample \\(KeyError: .terminated"),
         (
             {"obs": np.array([None] * 3, dtype=object)},
-            "not a replay-buffer sample \\(ValueError\\)",
+            "not a replay-buffer sample \\(ValueError: Object arrays",
         ),
         ("text", "not a replay-buffer sample"),
         ("missing", "init_buffer: no file at"),
     ],
 )
-def test_buffer_samples_that_do_not_fit_are_refused_in_one_line(tmp_path, changes, message):
+def test_buffer_samples_that_do_not_fit_are_refused_in_one_line(tmp_path, capsys, changes, message):
     path = tmp_path / "s.buffer.npz"
     if changes == "text":
         path.write_text("not a sample")
     elif changes != "missing":
         _sample_file(path, **changes)
-    config = tiny(td3, total_timesteps=300, init_buffer=str(path), out=str(tmp_path / "run"))
+    argv = ["teacher", "train", "--env", "Hopper-v4", "--total-timesteps", "300"]
+    argv += ["--init-buffer", str(path), "--out", str(tmp_path / "run")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err) and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "run").exists()  # refused before its directory was made
+    config = tiny(td3, total_timesteps=300, init_buffer=str(path), out=str(tmp_path / "api"))
     with pytest.raises((ValueError, FileNotFoundError), match=message):
-        td3.train(config)
-    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+        td3.train(config)  # the same check in the training code, for callers of the API
 
 
 def test_buffers_are_exported_from_td3_and_sac_runs_only(tmp_path, capsys):
@@ -496,6 +520,11 @@ def test_buffers_are_exported_from_td3_and_sac_runs_only(tmp_path, capsys):
     argv = ["teacher", "export", str(tmp_path / "ppo"), "--best", "--buffer", "10"]
     assert main([*argv, "--out", str(tmp_path / "p.pt")]) == 2
     assert "ppo run: only TD3 and SAC runs keep a replay buffer" in capsys.readouterr().err
+    assert not (tmp_path / "p.pt").exists() and not (tmp_path / "p.buffer.npz").exists()
+    # given both as the flag and with --set: refused, as any setting is
+    argv = ["teacher", "train", "--env", "Hopper-v4", "--init-buffer", "a.npz"]
+    assert main([*argv, "--set", 'init_buffer="b.npz"', "--out", str(tmp_path / "u")]) == 2
+    assert "init_buffer given both as a flag and with --set" in capsys.readouterr().err
     argv = ["teacher", "train", "--algo", "ppo", "--env", "Hopper-v4", "--init-buffer", "x.npz"]
     assert main([*argv, "--out", str(tmp_path / "t")]) == 2
     assert "--init-buffer is for TD3 and SAC, not ppo" in capsys.readouterr().err

@@ -112,8 +112,12 @@ def write_sample(
         fits = np.abs(values).max(initial=0.0) <= FLOAT16_MAX
         arrays[name] = values.astype(np.float16 if fits else np.float32)
     tmp = f"{os.fspath(path)}.tmp.npz"  # np.savez adds .npz to a name without it
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    try:
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
     return count
 
 
@@ -127,12 +131,17 @@ def read_sample(path: str | os.PathLike, env_id: str, obs_dim: int, act_dim: int
         raise FileNotFoundError(f"init_buffer: no file at {path}") from None
     except Exception as error:  # not a zip, a field missing, an object array
         raise ValueError(
-            f"init_buffer: {path} is not a replay-buffer sample ({type(error).__name__}); "
-            "write one with `snapshotrl teacher export RUN --buffer N`"
+            f"init_buffer: {path} is not a replay-buffer sample ({type(error).__name__}: "
+            f"{error}); write one with `snapshotrl teacher export RUN --buffer N`"
         ) from None
-    if str(arrays.pop("env_id")) != env_id:
-        raise ValueError(f"init_buffer: {path} holds transitions of another env, not {env_id}")
-    count = len(arrays["rewards"])
+    found = arrays.pop("env_id")
+    found = str(found) if found.ndim == 0 else repr(found.tolist())
+    if found != env_id:
+        raise ValueError(f"init_buffer: {path} holds transitions of {found}, not of {env_id}")
+    rewards = arrays["rewards"]
+    if rewards.ndim != 1 or rewards.shape[0] == 0:
+        raise ValueError(f"init_buffer: {path} holds no transitions (rewards {rewards.shape})")
+    count = rewards.shape[0]
     shapes = {
         "obs": (count, obs_dim),
         "actions": (count, act_dim),

@@ -27,7 +27,7 @@ from typing import Any
 from ..checks import check_count
 
 # The kinds of setting.
-IDENTITY = "identity"  # what the run is (env, seed, method): in its name, never changed on resume
+IDENTITY = "identity"  # what the run is (env, seed, method, ...): never changed on resume
 LENGTH = "length"  # total_timesteps: a resume may extend it where the algorithm allows
 PROTOCOL = "protocol"  # how it is measured and saved: no variant tag, never changed on resume
 EXECUTION = "execution"  # how it is executed (device, threads): may differ on resume, no tag

@@ -166,7 +166,7 @@ def train(
     actor_optimizer = torch_utils.adam(actor.parameters(), config.learning_rate)
     # Sized by buffer_size alone (numpy allocates lazily), so a run extended on resume keeps it.
     buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, config.device)
-    if config.init_buffer:  # on resume, the checkpoint's buffer replaces these
+    if config.init_buffer and not (resume and files.dir.checkpoint.exists()):
         buffer.extend(read_sample(config.init_buffer, config.env_id, obs_dim, act_dim))
     action_scale = actor.action_scale.cpu().numpy()
 

@@ -19,7 +19,7 @@ from .algos import config as algo_config
 from .algos.config import ALGORITHMS, make_config
 from .dataset import SnapshotDataset, collect
 from .errors import MissingDependencyError
-from .runs import RunDir, run_name
+from .runs import SOURCE_FILE_KEYS, RunDir, run_name
 from .teachers import load_teacher
 from .wrappers import method_settings
 
@@ -98,9 +98,9 @@ def sources_record(
     if teacher is not None:
         with contextlib.suppress(ValueError):  # not shipped: the run fails on loading it
             record["teacher"] = builtin.resolve(teacher, env_id, algo_config.algorithm_of(config))
-    for key, value in (("requested_teacher_file", teacher), ("snapshots_file", snapshots)):
+    for source, value in (("teacher", teacher), ("snapshots", snapshots)):
         if value is not None and Path(value).is_file():  # relative paths mean other files elsewhere
-            record[key] = str(Path(value).resolve())
+            record[SOURCE_FILE_KEYS[source]] = str(Path(value).resolve())
     if dataset is not None:
         collection = dataset.metadata.get("collection", {})
         record["teacher"] = collection.get("teacher", teacher)

@@ -97,6 +97,10 @@ CONFIG = "config.json"
 VERSIONS = "versions.json"
 EVALUATIONS = "evaluations.csv"
 SOURCES = "sources.json"
+# sources.json's absolute paths of the teacher and dataset files a run resolved: for the sweep's
+# check on this machine that a run on disk learned from the files it asks for; dropped from
+# results that are committed (tools/add_runs.py), which hold no machine's paths.
+SOURCE_FILE_KEYS = {"teacher": "requested_teacher_file", "snapshots": "snapshots_file"}
 SNAPSHOTS = "snapshots.npz"
 CHECKPOINT = "checkpoint.pt"
 MODEL = "model.pt"

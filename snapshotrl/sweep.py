@@ -44,7 +44,15 @@ from . import builtin
 from .algos import config as algo_config
 from .algos.config import ALGORITHMS, METHOD, check_settings, config_type
 from .errors import MissingDependencyError
-from .runs import CONFIG, RunDir, conflicting_settings, cpu_model, cpu_name, run_name
+from .runs import (
+    CONFIG,
+    SOURCE_FILE_KEYS,
+    RunDir,
+    conflicting_settings,
+    cpu_model,
+    cpu_name,
+    run_name,
+)
 from .wrappers import METHODS, default_jsrl_horizon, method_settings
 
 __all__ = ["Cell", "load_sweep", "grid", "preflight", "run_sweep"]
@@ -425,7 +433,7 @@ def conflicts(cell: Cell, out: str | os.PathLike) -> list[str]:
         if teacher_used and not _same_teacher(sources, cell):
             differ.append("teacher")
         if not _same_source(
-            sources.get("snapshots"), cell.snapshots, sources.get("snapshots_file")
+            sources.get("snapshots"), cell.snapshots, sources.get(SOURCE_FILE_KEYS["snapshots"])
         ):
             differ.append("snapshots")
     return sorted(differ)
@@ -444,7 +452,7 @@ def _same_teacher(sources: dict[str, Any], cell: Cell) -> bool:
             return recorded == builtin.resolve(cell.teacher, cell.settings["env_id"], cell.algo)
         except ValueError:  # no longer shipped
             return False
-    return _same_source(recorded, cell.teacher, sources.get("requested_teacher_file"))
+    return _same_source(recorded, cell.teacher, sources.get(SOURCE_FILE_KEYS["teacher"]))
 
 
 def _same_source(

@@ -200,3 +200,7 @@ def test_committed_results_hold_no_machine_paths():
         assert "out" not in config, path
         for setting in ("init_from", "init_buffer"):
             assert not str(config.get(setting, "")).startswith("/"), (path, setting)
+    for path in root.rglob("sources.json"):  # the files a run resolved its sources to, dropped
+        sources = json.loads(path.read_text())
+        absolute = [k for k, v in sources.items() if isinstance(v, str) and v.startswith("/")]
+        assert not absolute, (path, absolute)

@@ -61,11 +61,21 @@ def test_add_runs_copies_finished_runs_once_without_machine_paths_or_bulk(tmp_pa
             f"0,-1.0,0.0,10,-1.0,0.0,0,0\n{steps},-0.5,0.0,10,-0.5,1.0,0,0\n"
         )
         (run / "checkpoint.pt").write_bytes(b"bulk")
+        sources = {"teacher": "t.pt", "requested_teacher": "t.pt", "teacher_card_return": 1.0}
+        sources |= {"requested_teacher_file": str(tmp_path / "t.pt"), "snapshots": None}
+        (run / "sources.json").write_text(json.dumps(sources))
     assert add_runs.main(runs, results) == 0
     assert sorted(p.name for p in results.iterdir()) == ["done"]  # killed is not finished
     copied = results / "done"
-    assert sorted(p.name for p in copied.iterdir()) == ["config.json", "evaluations.csv"]
+    kept = ["config.json", "evaluations.csv", "sources.json"]
+    assert sorted(p.name for p in copied.iterdir()) == kept
     assert "out" not in json.loads((copied / "config.json").read_text())
+    assert json.loads((copied / "sources.json").read_text()) == {  # the machine's path dropped
+        "teacher": "t.pt",
+        "requested_teacher": "t.pt",
+        "teacher_card_return": 1.0,
+        "snapshots": None,
+    }
     assert not (results / "sweep_log.jsonl").exists()  # the runs had no sweep log: none made
     (runs / "sweep_log.jsonl").write_text(
         json.dumps({"name": "done", "status": "done"}) + "\n" + json.dumps({"name": "x"}) + "\n"

@@ -7,7 +7,8 @@ fixed commit), copies what results/ keeps (config.json, versions.json, evaluatio
 done.json, sources.json, snapshots.npz) into RESULTS_FOLDER/<run name>, and appends the run's
 lines of RUNS_FOLDER/sweep_log.jsonl to RESULTS_FOLDER/sweep_log.jsonl. config.json files
 written before snapshotrl stopped recording the output path lose their ``"out"`` entry (the
-machine's path), and an evaluations.csv of older code gets the columns added since
+machine's path), sources.json files the absolute paths of the teacher's and dataset's files
+(``SOURCE_FILE_KEYS``), and an evaluations.csv of older code gets the columns added since
 (``RunDir.upgrade_evaluations``), and a sources.json's plain ``builtin`` teacher is named by
 what it was (``RunDir.upgrade_sources``). A run already in RESULTS_FOLDER, by its name or by its
 results under another name (a run renamed there since), is left alone. Prints what it copied.
@@ -22,15 +23,30 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from snapshotrl.runs import CONFIG, DONE, EVALUATIONS, SNAPSHOTS, SOURCES, VERSIONS, RunDir  # noqa: E402
+from snapshotrl.runs import (  # noqa: E402
+    CONFIG,
+    DONE,
+    EVALUATIONS,
+    SNAPSHOTS,
+    SOURCE_FILE_KEYS,
+    SOURCES,
+    VERSIONS,
+    RunDir,
+)
 
 KEPT = (CONFIG, VERSIONS, EVALUATIONS, DONE, SOURCES, SNAPSHOTS)
 
 
-def strip_machine_paths(config_path: Path) -> None:
-    config = json.loads(config_path.read_text())
-    if config.pop("out", None) is not None:
-        config_path.write_text(json.dumps(config, indent=2, default=str))
+def strip_machine_paths(run_dir: Path) -> None:
+    """config.json's output path (older code recorded it), and sources.json's absolute paths of
+    the files the run resolved its teacher and dataset to."""
+    for name, keys in ((CONFIG, ["out"]), (SOURCES, list(SOURCE_FILE_KEYS.values()))):
+        path = run_dir / name
+        if not path.exists():
+            continue
+        record = json.loads(path.read_text())
+        if any([record.pop(key, None) is not None for key in keys]):
+            path.write_text(json.dumps(record, indent=2, default=str))
 
 
 def same_results(run: RunDir) -> tuple:
@@ -57,7 +73,7 @@ def main(source: Path, target: Path) -> int:
         for file in KEPT:
             if (run.root / file).exists():
                 shutil.copy2(run.root / file, target / name / file)
-        strip_machine_paths(target / name / CONFIG)
+        strip_machine_paths(target / name)
         RunDir(target / name).upgrade_evaluations()  # columns added since the run's code
         RunDir(target / name).upgrade_sources()  # plain "builtin" named by what it was
         target_log = target / "sweep_log.jsonl"

@@ -2,9 +2,9 @@
 
 A sample file (``NAME.buffer.npz``, written by ``snapshotrl teacher export --buffer N``) holds
 transitions drawn uniformly from a run's replay buffer. A run that goes on from the run's model
-with ``init_from`` can start its buffer with them (``init_buffer``): without the old transitions
-TD3 and SAC fall away from a trained model in their first few thousand updates
-(docs/experiments.md, "Training a teacher in parts").
+with ``init_from`` can start its buffer with them (``init_buffer``): without old transitions
+TD3 and SAC often fall far below a trained model in their first few thousand updates
+(docs/experiments.md, "Training a teacher in parts", says how often and what the sample did).
 """
 
 from __future__ import annotations

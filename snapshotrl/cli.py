@@ -735,7 +735,9 @@ def _how_to_go_on(args: argparse.Namespace) -> str:
 
     again = "the same command" + ("" if args.resume else " with --resume")
     keeps_buffer = "init_buffer" in config_type(getattr(args, "algo", "ppo")).__dataclass_fields__
-    flags = (" --best" if args.best else "") + (" --buffer 50000" if keeps_buffer else "")
+    flags = (" --best" if getattr(args, "best", False) else "") + (
+        " --buffer 50000" if keeps_buffer else ""
+    )
     sample = ", and the sample of its replay buffer a next part starts with" if keeps_buffer else ""
     later = (
         f" (its teacher is written when the run is through; `snapshotrl teacher export "

@@ -60,6 +60,38 @@ def test_probability_of_improvement():
     assert report.probability_of_improvement(worse, worse, reps=100)[0] == 0.5  # ties count half
 
 
+def test_the_fast_statistics_are_scipys_and_rliables_bit_for_bit():
+    """iqm, the P(improvement) metric and smooth are written for speed; their numbers are those
+    of scipy's trim_mean, rliable's metric and the mean of each window, exactly."""
+    from rliable import metrics
+    from scipy.stats import trim_mean
+
+    from snapshotrl.report import stats
+
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        n, steps = int(rng.integers(1, 30)), int(rng.integers(1, 40))
+        a = rng.normal(size=(n, steps)) * 10 ** rng.uniform(-3, 4)
+        if trial % 2:
+            a = np.round(a, 1)  # ties
+        for axis, arr in ((0, a), (0, a[:, 0]), (None, a), (1, a)):
+            ours, scipys = stats.iqm(arr, axis=axis), trim_mean(arr, 0.25, axis=axis)
+            assert np.shape(ours) == np.shape(scipys)
+            np.testing.assert_array_equal(ours, scipys)
+        tasks = int(rng.integers(1, 6))
+        x = np.round(rng.normal(size=(int(rng.integers(1, 10)), tasks)), trial % 3)
+        y = np.round(rng.normal(size=(int(rng.integers(1, 10)), tasks)) + 0.3, trial % 3)
+        if trial % 10 == 0:
+            y = x.copy()  # equal columns: rliable's 0.5 without a test
+        assert stats._improvement(x, y) == metrics.probability_of_improvement(x, y)
+        for window in (1, 2, 5, 9):
+            curve = a[0]
+            expected = [curve[max(0, i - window + 1) : i + 1].mean() for i in range(len(curve))]
+            np.testing.assert_array_equal(stats.smooth(curve, window), np.array(expected))
+    assert np.isnan(stats.iqm(np.array([1.0, np.nan, 2.0, 3.0])))
+    assert np.isnan(stats.iqm(np.array([])))  # (scipy's NaN, without its warning)
+
+
 def test_sample_efficiency_ratio_of_a_method_twice_as_fast():
     steps = np.arange(0, 300_001, 5_000)
     baseline = np.minimum(steps / 200_000, 1.0)

@@ -17,12 +17,22 @@ MIN_SEEDS_FOR_A_VERDICT = 3  # runs a side a per-env verdict needs (Welch's inte
 def iqm(scores: np.ndarray, axis: int | None = None) -> np.ndarray:
     """Interquartile mean: the mean of the middle 50% (25% trimmed from each end).
 
+    The same numbers as ``scipy.stats.trim_mean(scores, 0.25, axis)``, bit for bit (the same
+    partition and the same mean over the last axis), at a tenth of its cost: the bootstraps call
+    it thousands of times, where scipy's per-call checks took most of a report's time.
+
     >>> float(iqm(np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 100.0])))
     3.5
     """
-    from scipy.stats import trim_mean
-
-    return trim_mean(scores, proportiontocut=0.25, axis=axis)
+    a = np.asarray(scores)
+    a = a.ravel() if axis is None else np.moveaxis(a, axis, -1)
+    n = a.shape[-1]
+    if n == 0:
+        return np.full(a.shape[:-1], np.nan)[()]
+    cut = int(0.25 * n)
+    kept = np.partition(a, (cut, n - cut - 1), axis=-1)[..., cut : n - cut]
+    out = kept.astype(float, copy=False).mean(axis=-1)
+    return np.where(np.isnan(a).any(axis=-1), np.nan, out)[()]  # NaN propagates, as in scipy
 
 
 AGGREGATES = {
@@ -85,17 +95,30 @@ def probability_of_improvement(
     1.0
     """
     from rliable import library as rly
-    from rliable import metrics
 
     with _seeded(seed):
         point, interval = rly.get_interval_estimates(
             {"pair": [x, y]},
-            metrics.probability_of_improvement,
+            _improvement,
             reps=reps,
             random_state=np.random.RandomState(seed),
         )
     low, high = np.ravel(interval["pair"])
     return float(np.ravel(point["pair"])[0]), float(low), float(high)
+
+
+def _improvement(x: np.ndarray, y: np.ndarray) -> float:
+    """``rliable.metrics.probability_of_improvement``, bit for bit, without a Mann-Whitney test
+    per task and resample: U / (n m) is the count of pairs with x > y plus half the ties, which
+    is exact in floating point either way."""
+    per_task = []
+    for t in range(x.shape[1]):
+        a, b = x[:, t, None], y[None, :, t]
+        if np.array_equal(x[:, t], y[:, t]):
+            per_task.append(0.5)
+        else:
+            per_task.append(((a > b).sum() + 0.5 * (a == b).sum()) / (len(x) * len(y)))
+    return np.mean(per_task)
 
 
 def smooth(curve: np.ndarray, window: int = SMOOTH) -> np.ndarray:
@@ -104,8 +127,13 @@ def smooth(curve: np.ndarray, window: int = SMOOTH) -> np.ndarray:
     >>> smooth(np.array([0.0, 2.0, 4.0, 6.0]), window=2)
     array([0., 1., 3., 5.])
     """
-    curve = np.asarray(curve, dtype=float)  # (a cumulative sum would round 1.0 to 0.99999...)
-    return np.array([curve[max(0, i - window + 1) : i + 1].mean() for i in range(len(curve))])
+    # Each point is the mean of its own window (a cumulative sum would round 1.0 to 0.99999...).
+    curve = np.asarray(curve, dtype=float)
+    head = [curve[: i + 1].mean() for i in range(min(window - 1, len(curve)))]
+    if len(curve) < window:
+        return np.array(head)
+    full = np.lib.stride_tricks.sliding_window_view(curve, window).mean(axis=-1)
+    return np.concatenate([head, full])
 
 
 def steps_to_reach(steps: np.ndarray, curve: np.ndarray, target: float) -> float:
@@ -227,7 +255,8 @@ def mean_ci(
     n = len(matrix)
     if n == 1:
         return matrix[0], matrix[0], matrix[0]
-    means = np.stack([matrix[rng.integers(0, n, n)].mean(0) for _ in range(reps)])
+    picks = np.stack([rng.integers(0, n, n) for _ in range(reps)])  # (the draws of n at a time)
+    means = matrix[picks].mean(1)
     low, high = np.quantile(means, [0.025, 0.975], axis=0)
     return matrix.mean(0), low, high
 

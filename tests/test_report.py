@@ -514,6 +514,44 @@ def test_runs_of_the_papers_length_are_set_next_to_it():
     assert "digitised at 948,100 steps" in text and "| s3rl | 0.50 |" in text
 
 
+def test_the_teacher_figure_has_the_built_in_teachers_point_and_the_baselines_level(
+    tmp_path, monkeypatch
+):
+    """Runs from before sources.json: their teacher's return is read from the dataset they
+    kept, so the method's own cell (the built-in teacher) is a point of the teacher sweep."""
+    from snapshotrl.report import figures
+
+    for seed in (1, 2, 3):
+        write_run(tmp_path, "Hopper-v4", "baseline", seed, np.full(len(STEPS), 0.2))
+        write_run(tmp_path, "Hopper-v4", "s3rl", seed, np.full(len(STEPS), 0.8))
+        kept = tmp_path / f"Hopper-v4__td3__s3rl__seed{seed}" / "snapshots.npz"
+        np.savez(kept, episode_returns=np.array([3400.0, 3620.0]), episode_lengths=[1000, 1000])
+    write_run(
+        tmp_path,
+        "Hopper-v4",
+        "s3rl",
+        1,
+        np.full(len(STEPS), 0.5),
+        tag="teacher-weak",
+        sources={"teacher": "weak.pt", "teacher_episode_return": 1760.0},
+    )
+    drawn = {}
+    monkeypatch.setattr(
+        figures,
+        "plot_parameter",
+        lambda points, *a, levels=None: drawn.update(points=points, levels=levels),
+    )
+    scores = report.build_scores(report.find_runs([tmp_path]), REFERENCES, "td3")
+    figures._parameter_figures(scores, REFERENCES, tmp_path, "baseline")
+    ref = REFERENCES["Hopper-v4"]
+    normalised = [(r - ref["random"]) / (ref["teacher"] - ref["random"]) for r in (1760, 3510)]
+    assert [(round(x, 6), round(y, 6), n) for x, y, *_, n in sorted(drawn["points"])] == [
+        (round(normalised[0], 6), 0.5, 1),
+        (round(normalised[1], 6), 0.8, 3),
+    ]
+    assert drawn["levels"] == {"baseline (Hopper-v4), n=3": pytest.approx(0.2)}
+
+
 def test_every_curve_of_the_learning_curves_is_named_in_a_legend(tmp_path, monkeypatch):
     # jsrl ran on one env only, and not the one that sorts first: a legend on the first panel
     # alone left it unnamed (the reproduction's jsrl on Hopper, after HalfCheetah).

@@ -19,7 +19,7 @@ from ..wrappers import ABLATION
 from .scores import HEADLINE, MIXED, MIXED_AGAINST, Scores, Variant, normalise
 from .stats import SMOOTH, final_score, interval_estimates, mean_ci, smooth
 
-Point = tuple[float, float, float, float, str]  # x, final score (mean, 95% CI low, high), line
+Point = tuple[float, float, float, float, str, int]  # x, final (mean, 95% CI), line, runs
 
 # Names of the paper's aggregate curves (paper_aggregate_curves.json) for ours.
 PAPER_NAMES = {
@@ -212,8 +212,16 @@ def plot_ablation(scores: Scores, variants: Sequence[str], out: Path, *, reps: i
     return out
 
 
-def plot_parameter(points: list[Point], xlabel: str, title: str, out: Path) -> Path:
-    """Final score against a parameter: (x, mean, low, high, method) points, one line per method."""
+def plot_parameter(
+    points: list[Point],
+    xlabel: str,
+    title: str,
+    out: Path,
+    levels: dict[str, float] | None = None,
+) -> Path:
+    """Final score against a parameter: (x, mean, low, high, line, runs) points, one line per
+    method (each point with its number of runs), and ``levels`` as dashed horizontal lines (the
+    baseline's final score, say)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.6), dpi=120)
     methods = sorted({p[4] for p in points})
@@ -223,6 +231,10 @@ def plot_parameter(points: list[Point], xlabel: str, title: str, out: Path) -> P
         xs, ys = [p[0] for p in mine], [p[1] for p in mine]
         err = [[p[1] - p[2] for p in mine], [p[3] - p[1] for p in mine]]
         ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, color=colors[method], label=method)
+        for x, y, *_, n in mine:
+            ax.annotate(f"n={n}", (x, y), xytext=(4, 4), textcoords="offset points", fontsize=6)
+    for (label, level), style in zip(sorted((levels or {}).items()), ("--", ":", "-.") * 9):
+        ax.axhline(level, linestyle=style, linewidth=1, color="0.35", label=label)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("final normalised score (mean, 95% CI)")
     ax.set_title(title, fontsize=9)
@@ -276,7 +288,7 @@ def draw_figures(
         figures.append((path.name, f"Ablation on {', '.join(scores.envs(*ablation))}"))
     return (
         figures
-        + _parameter_figures(scores, references, out)
+        + _parameter_figures(scores, references, out, baseline)
         + _variant_figures(scores, references, out, baseline)
         + _mixed_figures(scores, references, out, baseline, reps)
     )
@@ -366,37 +378,49 @@ def _sweep_points(scores: Scores, key: str) -> list[Point]:
             runs = [r for rs in scores.runs[name].values() for r in rs]
             finals = np.array([final_score(scores.steps, c) for env in envs for c in envs[env]])
             mean, low, high = mean_ci(finals[:, None])
-            points.append(
-                (float(runs[0].config[key]), float(mean[0]), float(low[0]), float(high[0]), method)
-            )
+            x = float(runs[0].config[key])
+            points.append((x, float(mean[0]), float(low[0]), float(high[0]), method, len(finals)))
     return _varied(points)
 
 
-def _teacher_points(scores: Scores, references: dict[str, Any]) -> list[Point]:
+def _teacher_points(scores: Scores, references: dict[str, Any]) -> tuple[list[Point], set[str]]:
     """Final score against the teacher's normalised score: a line per method and env, a point per
-    variant that nothing but its teacher tells from the method's defaults."""
-    points = []
+    variant that nothing but its teacher tells from the method's defaults (the defaults' own
+    point is the built-in teacher's), and the envs of the lines. The teacher's score is the mean
+    over the runs of their teacher's return (``Run.teacher_return``)."""
+    points, env_of = [], {}
     for name, envs in scores.curves.items():
         variant = scores.variants[name]
         if variant.method == "baseline" or not variant.varies_only("teacher"):
             continue
         for env, curves in envs.items():
-            sources = scores.runs[name][env][0].sources
-            teacher = sources.get("teacher_episode_return", sources.get("teacher_card_return"))
-            if teacher is None:
+            known = [r.teacher_return for r in scores.runs[name][env] if r.teacher_return]
+            if not known:
                 continue
             ref = references[env]
             finals = np.array([final_score(scores.steps, c) for c in curves])
             mean, low, high = mean_ci(finals[:, None])
-            x = float(normalise(np.array([teacher]), ref["random"], ref["teacher"])[0])
-            points.append(
-                (x, float(mean[0]), float(low[0]), float(high[0]), f"{variant.method} ({env})")
-            )
-    return _varied(points)
+            x = float(normalise(np.array([np.mean(known)]), ref["random"], ref["teacher"])[0])
+            line = f"{variant.method} ({env})"
+            env_of[line] = env
+            points.append((x, float(mean[0]), float(low[0]), float(high[0]), line, len(finals)))
+    points = _varied(points)
+    return points, {env_of[p[4]] for p in points}
+
+
+def _baseline_levels(scores: Scores, baseline: str, envs: set[str]) -> dict[str, float]:
+    """The baseline's mean final score on each of ``envs``, with its number of runs."""
+    levels = {}
+    for env in sorted(envs):
+        curves = scores.curves.get(baseline, {}).get(env)
+        if curves is not None and len(curves):
+            finals = [final_score(scores.steps, c) for c in curves]
+            levels[f"{baseline} ({env}), n={len(finals)}"] = float(np.mean(finals))
+    return levels
 
 
 def _parameter_figures(
-    scores: Scores, references: dict[str, Any], out: Path
+    scores: Scores, references: dict[str, Any], out: Path, baseline: str
 ) -> list[tuple[str, str]]:
     """Final score against K, T and the teacher's score, for the variants a sweep made."""
     figures = []
@@ -411,7 +435,7 @@ def _parameter_figures(
                 points, label, f"{scores.algo.upper()}: final score against {prefix}", out / name
             )
             figures.append((name, f"Final score against {label}"))
-    points = _teacher_points(scores, references)
+    points, envs = _teacher_points(scores, references)
     if points:
         name = f"{scores.algo}_sweep_teacher.png"
         plot_parameter(
@@ -419,6 +443,7 @@ def _parameter_figures(
             "the teacher's normalised score",
             f"{scores.algo.upper()}: final score against the teacher",
             out / name,
+            levels=_baseline_levels(scores, baseline, envs),
         )
         figures.append((name, "Final score against the teacher's score"))
     return figures

@@ -91,6 +91,8 @@ class Run:
     teacher_steps: np.ndarray | None = None
     # How its phase's steps went (done.json; RunDir.phase_split); None where not recorded.
     phase: dict[str, int] | None = None
+    # The return of the teacher it learned from (see _teacher_return); None where not known.
+    teacher_return: float | None = None
 
     # What tells it from the other runs of its method (find_runs sets it; by default: nothing).
     kind: Variant | None = None
@@ -157,6 +159,7 @@ def _read_run(run_dir: RunDir, config: dict[str, Any]) -> tuple[Run, dict[str, t
         run_dir.finished(),
         teacher_steps=teacher_steps,
         phase=run_dir.phase_split(),
+        teacher_return=_teacher_return(run_dir, sources),
     )
     return run, _settings_of_parts(config["algorithm"], settings, teacher, snapshots)
 
@@ -179,6 +182,20 @@ def _collection_steps(
             if "episode_lengths" in kept:
                 return int(np.sum(kept["episode_lengths"]))
     return None
+
+
+def _teacher_return(run_dir: RunDir, sources: dict[str, Any]) -> float | None:
+    """The mean return of the teacher's episodes a run's snapshots come from (sources.json, or
+    the run's kept dataset for the runs from before sources.json), else its teacher's card (a
+    jsrl run's teacher plays online); None where neither is there (a baseline)."""
+    if "teacher_episode_return" in sources:
+        return float(sources["teacher_episode_return"])
+    if run_dir.snapshots.exists():
+        with np.load(run_dir.snapshots, allow_pickle=False) as kept:
+            if "episode_returns" in kept:  # the mean that sources.json records, from the same file
+                return float(np.mean(kept["episode_returns"]))
+    card = sources.get("teacher_card_return")
+    return None if card is None else float(card)
 
 
 def _config_files(root: Path) -> list[Path]:

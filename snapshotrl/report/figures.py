@@ -220,7 +220,7 @@ def plot_parameter(
     levels: dict[str, float] | None = None,
 ) -> Path:
     """Final score against a parameter: (x, mean, low, high, line, runs) points, one line per
-    method (each point with its number of runs), and ``levels`` as dashed horizontal lines (the
+    method (each point with its number of runs), and ``levels`` as horizontal lines (the
     baseline's final score, say)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.6), dpi=120)
@@ -394,7 +394,9 @@ def _teacher_points(scores: Scores, references: dict[str, Any]) -> tuple[list[Po
         if variant.method == "baseline" or not variant.varies_only("teacher"):
             continue
         for env, curves in envs.items():
-            known = [r.teacher_return for r in scores.runs[name][env] if r.teacher_return]
+            known = [
+                r.teacher_return for r in scores.runs[name][env] if r.teacher_return is not None
+            ]
             if not known:
                 continue
             ref = references[env]

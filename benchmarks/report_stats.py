@@ -4,9 +4,10 @@
 
 A report's intervals resample the runs thousands of times and call an aggregate on each
 resample: the IQM (``scipy.stats.trim_mean``), P(improvement) (``rliable``'s metric, a
-Mann-Whitney test per task) and the smoothed curves of the sample-efficiency ratio. Ours give
-the same numbers bit for bit (``tests/test_report.py``); this prints the time of one call of
-each, on random scores of the given shape, in this process (CPU time).
+Mann-Whitney test per task) and the smoothed curves of the sample-efficiency ratio (a loop with
+a mean per window). Ours give the same numbers bit for bit (``tests/test_report.py``); this
+prints the time of one call of each, before and now, on random scores of the given shape, in
+this process (CPU time).
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ def main() -> None:
             lambda: stats.smooth(curve),
         ),
     ]
-    print(f"{'statistic':<48} {'library':>10} {'ours':>10} {'speed-up':>9}")
+    print(f"{'statistic':<48} {'before':>10} {'ours':>10} {'speed-up':>9}")
     for name, theirs, ours in rows:
         a, b = per_call(theirs, args.calls), per_call(ours, args.calls)
         print(f"{name:<48} {a * 1e6:>8.0f}us {b * 1e6:>8.0f}us {a / b:>8.1f}x")

@@ -411,13 +411,11 @@ def _teacher_points(scores: Scores, references: dict[str, Any]) -> tuple[list[Po
 
 
 def _baseline_levels(scores: Scores, baseline: str, envs: set[str]) -> dict[str, float]:
-    """The baseline's mean final score on each of ``envs``, with its number of runs."""
+    """The baseline's mean final score on each of ``envs`` it ran on, with its number of runs."""
     levels = {}
-    for env in sorted(envs):
-        curves = scores.curves.get(baseline, {}).get(env)
-        if curves is not None and len(curves):
-            finals = [final_score(scores.steps, c) for c in curves]
-            levels[f"{baseline} ({env}), n={len(finals)}"] = float(np.mean(finals))
+    for env in sorted(envs & set(scores.envs(baseline))):
+        finals = scores.matrix(baseline, [env], final=True)
+        levels[f"{baseline} ({env}), n={len(finals)}"] = float(finals.mean())
     return levels
 
 

@@ -177,11 +177,8 @@ def _collection_steps(
         return 0
     if "teacher_env_steps" in sources:
         return int(sources["teacher_env_steps"])
-    if run_dir.snapshots.exists():
-        with np.load(run_dir.snapshots, allow_pickle=False) as kept:
-            if "episode_lengths" in kept:
-                return int(np.sum(kept["episode_lengths"]))
-    return None
+    lengths = _kept_episodes(run_dir, "episode_lengths")
+    return None if lengths is None else int(np.sum(lengths))
 
 
 def _teacher_return(run_dir: RunDir, sources: dict[str, Any]) -> float | None:
@@ -190,12 +187,20 @@ def _teacher_return(run_dir: RunDir, sources: dict[str, Any]) -> float | None:
     jsrl run's teacher plays online); None where neither is there (a baseline)."""
     if "teacher_episode_return" in sources:
         return float(sources["teacher_episode_return"])
-    if run_dir.snapshots.exists():
-        with np.load(run_dir.snapshots, allow_pickle=False) as kept:
-            if "episode_returns" in kept:  # the mean that sources.json records, from the same file
-                return float(np.mean(kept["episode_returns"]))
+    returns = _kept_episodes(run_dir, "episode_returns")  # what sources.json's mean is taken of
+    if returns is not None:
+        return float(np.mean(returns))
     card = sources.get("teacher_card_return")
     return None if card is None else float(card)
+
+
+def _kept_episodes(run_dir: RunDir, field: str) -> np.ndarray | None:
+    """A per-episode array (``episode_lengths``, ``episode_returns``) of the teacher's episodes in
+    the dataset a run kept, read alone from the file; None without one."""
+    if not run_dir.snapshots.exists():
+        return None
+    with np.load(run_dir.snapshots, allow_pickle=False) as kept:
+        return kept[field] if field in kept else None
 
 
 def _config_files(root: Path) -> list[Path]:

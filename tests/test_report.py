@@ -8,6 +8,7 @@ import re
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,8 @@ import pytest
 pytest.importorskip("rliable")
 from snapshotrl import report  # noqa: E402
 from snapshotrl.cli import main  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
@@ -345,6 +348,30 @@ def test_reference_scores_are_measured_once_and_stored(tmp_path):
     stored["Hopper-v4"]["random"] = 12.5  # a stored value is used as it is, not measured again
     path.write_text(json.dumps(stored))
     assert report.reference_scores(["Hopper-v4"], path)["Hopper-v4"]["random"] == 12.5
+
+
+def test_a_stored_reference_from_a_built_in_card_follows_the_card(tmp_path, capsys):
+    # Ant-v4 was normalised by its PPO teacher's card until its TD3 teacher shipped; a return
+    # given by hand stays as it is.
+    path = tmp_path / "refs.json"
+    how = "the card of the built-in PPO teacher: 10 deterministic episodes, seeds 0-9"
+    path.write_text(
+        json.dumps(
+            {
+                "Ant-v4": {"random": -47.0, "teacher": 3659.11, "teacher_how": how},
+                "Hopper-v4": {"random": 17.0, "teacher": 1234.0, "teacher_how": "my own teacher"},
+            }
+        )
+    )
+    refs = report.reference_scores(["Ant-v4", "Hopper-v4"], path)
+    card = json.loads((REPO / "snapshotrl/builtin_teachers/Ant-v4-td3.json").read_text())
+    assert refs["Ant-v4"]["teacher"] == card["eval_return_mean"] != 3659.11
+    assert refs["Ant-v4"]["teacher_how"].startswith("the card of the built-in TD3 teacher")
+    assert refs["Ant-v4"]["random"] == -47.0 and refs["Hopper-v4"]["teacher"] == 1234.0
+    assert "Ant-v4's teacher's return is now" in capsys.readouterr().err
+    assert json.loads(path.read_text())["Ant-v4"]["teacher"] == card["eval_return_mean"]
+    report.reference_scores(["Ant-v4"], path)  # stored and current agree: nothing to say
+    assert capsys.readouterr().err == ""
 
 
 def test_no_runs_is_a_clear_error(tmp_path, capsys):

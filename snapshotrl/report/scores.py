@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import sys
 from collections import defaultdict
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -320,11 +321,29 @@ def teacher_return(env_id: str) -> float:
     return float(card["eval_return_mean"])
 
 
+_BUILTIN_HOWS = ("the card of the built-in ", "the built-in teacher's card")
+
+
+def _builtin_how(env_id: str) -> str:
+    algo = builtin_source(env_id).split(":")[1].upper()
+    return f"the card of the built-in {algo} teacher: 10 deterministic episodes, seeds 0-9"
+
+
+def _from_builtin_card(entry: dict[str, Any]) -> bool:
+    """Whether a stored teacher's return was read from a built-in card (not given by hand)."""
+    return str(entry.get("teacher_how", "")).startswith(_BUILTIN_HOWS)
+
+
 def reference_scores(
     env_ids: Iterable[str], path: str | Path | None = None, *, skip_missing: bool = False
 ) -> dict[str, dict[str, Any]]:
     """``{env: {"random": r, "teacher": t, ...}}``: read from ``path`` where it has them, measured
     (random) or read from the built-in teacher's card (teacher) where not, and written back.
+
+    A stored teacher's return that came from a built-in card follows the card: when a TD3
+    teacher ships for an env that was normalised by its PPO or SAC teacher's card, the
+    reference becomes the TD3 card's, with a line on stderr saying so. A return given by hand
+    (any other ``teacher_how``, or none) is kept as it is.
 
     An env with no teacher's return (none in ``path``, no built-in teacher) is an error, or
     with ``skip_missing`` left out of the answer (its random return is still stored)."""
@@ -341,19 +360,26 @@ def reference_scores(
                 f"mean of {RANDOM_EPISODES} episodes of uniform random actions, seeds 0-{RANDOM_EPISODES - 1}"
             )
             changed = True
-        if "teacher" not in entry:
+        if "teacher" not in entry or _from_builtin_card(entry):
             try:
-                entry["teacher"] = teacher_return(env_id)
+                teacher = teacher_return(env_id)
             except ValueError:
+                if "teacher" in entry:  # its card is gone: the stored return still holds
+                    continue
                 if not skip_missing:
                     raise
                 missing.add(env_id)
                 continue
-            entry["teacher_how"] = (
-                f"the card of the built-in {builtin_source(env_id).split(':')[1].upper()} teacher: "
-                "10 deterministic episodes, seeds 0-9"
-            )
-            changed = True
+            how = _builtin_how(env_id)
+            if (entry.get("teacher"), entry.get("teacher_how")) != (teacher, how):
+                if "teacher" in entry and entry["teacher"] != teacher:
+                    print(
+                        f"report: {env_id}'s teacher's return is now {teacher:g} ({how.split(':')[0]}), "
+                        f"was {entry['teacher']:g}",
+                        file=sys.stderr,
+                    )
+                entry["teacher"], entry["teacher_how"] = teacher, how
+                changed = True
         if entry["teacher"] == entry["random"]:
             raise ValueError(
                 f"{env_id}: the teacher's and random returns are equal; cannot normalise"

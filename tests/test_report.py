@@ -537,8 +537,43 @@ def test_runs_of_the_papers_length_are_set_next_to_it():
     scores = report.Scores(
         "td3", steps, {"s3rl": {"Hopper-v4": np.full((2, len(steps)), 0.5)}}, {}, {}
     )
-    text = "\n".join(report._paper_comparison(scores, ["s3rl"], "baseline"))
+    text = "\n".join(report._paper_comparison(scores, ["s3rl"], ["Hopper-v4"]))
     assert "digitised at 948,100 steps" in text and "| s3rl | 0.50 |" in text
+
+
+def test_an_env_with_fewer_seeds_so_far_stays_out_of_the_aggregate_not_in_it_at_one_seed():
+    # Three envs at 3 seeds, a fourth just begun at 1: the aggregate keeps the three at 3 seeds
+    # (9 runs, not 4 envs x 1), and the fourth still gets its own line.
+    from snapshotrl.report import markdown
+
+    steps = np.arange(0, 100_001, 5_000)
+    ramp = np.linspace(0, 1, len(steps))
+    envs = {"Hopper-v4": 3, "Walker2d-v4": 3, "HalfCheetah-v4": 3, "Ant-v4": 1}
+    curves = {
+        variant: {env: np.stack([ramp * level] * n) for env, n in envs.items()}
+        for variant, level in (("baseline", 0.5), ("s3rl", 0.8))
+    }
+    scores = report.Scores("td3", steps, curves, {}, {})
+    assert scores.aggregate_envs("s3rl", "baseline") == [
+        "HalfCheetah-v4",
+        "Hopper-v4",
+        "Walker2d-v4",
+    ]
+    c = markdown._compare(scores, "s3rl", "baseline", reps=50)
+    assert (c.seeds, c.all_envs) == (3, sorted(envs))
+    table = "\n".join(markdown._against_baseline_table(scores, [c], "baseline"))
+    assert "| s3rl | HalfCheetah-v4, Hopper-v4, Walker2d-v4 | 9 |" in table
+    assert "- s3rl: Ant-v4 left out of the aggregates (1 run a side, against 3 in them)" in table
+    lines = "\n".join(markdown._observations(scores, [c], "baseline", reps=50))
+    assert "- Ant-v4, s3rl: final normalised score 0.78 vs 0.49" in lines
+    # Once the fourth has as many seeds, it is in; at a tie of runs, more envs win.
+    for variant in curves:
+        curves[variant]["Ant-v4"] = np.stack([ramp] * 3)
+    assert len(scores.aggregate_envs("s3rl", "baseline")) == 4
+    curves["s3rl"]["Ant-v4"] = np.stack([ramp] * 2)  # 4 envs x 2 = 8 < 3 x 3 = 9
+    assert "Ant-v4" not in scores.aggregate_envs("s3rl", "baseline")
+    curves["s3rl"]["Swimmer-v4"] = curves["baseline"]["Swimmer-v4"] = np.stack([ramp] * 2)
+    assert len(scores.aggregate_envs("s3rl", "baseline")) == 5  # 5 x 2 = 10 > 9
 
 
 def test_the_teacher_figure_has_the_built_in_teachers_point_and_the_baselines_level(

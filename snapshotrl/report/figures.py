@@ -125,11 +125,18 @@ def plot_env_curves(
 
 
 def plot_aggregate(
-    scores: Scores, variants: Sequence[str], out: Path, *, reps: int, paper: bool
+    scores: Scores,
+    variants: Sequence[str],
+    out: Path,
+    *,
+    reps: int,
+    paper: bool,
+    envs: Sequence[str] | None = None,
 ) -> Path:
-    """Mean and IQM of normalised scores over envs and seeds, with stratified bootstrap CIs."""
+    """Mean and IQM of normalised scores over ``envs`` (default: Scores.aggregate_envs) and
+    seeds, with stratified bootstrap CIs."""
     plt = _pyplot()
-    envs = scores.envs(*variants)
+    envs = list(envs) if envs is not None else scores.aggregate_envs(*variants)
     estimates = interval_estimates(
         {v: _smoothed(scores.matrix(v, envs)) for v in variants}, reps=reps
     )
@@ -256,7 +263,7 @@ def aggregate_variants(scores: Scores, baseline: str) -> tuple[list[str], list[s
     # The aggregate is over the envs the baseline and s3rl share; a method run on fewer envs (jsrl
     # on Hopper only, say) stays out of it rather than shrinking it to those envs.
     core = [v for v in with_baseline if v == baseline or scores.variants[v] == Variant("s3rl")]
-    envs = scores.envs(*(core if len(core) > 1 else with_baseline))
+    envs = scores.aggregate_envs(*(core if len(core) > 1 else with_baseline))
     shown = [v for v in with_baseline if set(envs) <= set(scores.envs(v))]
     return shown, [v for v in with_baseline if v not in shown], envs
 
@@ -275,12 +282,18 @@ def draw_figures(
         return figures
     shown, left_out, envs = aggregate_variants(scores, baseline)
     if len(shown) > 1:
-        path = plot_aggregate(scores, shown, out / f"{algo}_aggregate.png", reps=reps, paper=paper)
+        path = plot_aggregate(
+            scores, shown, out / f"{algo}_aggregate.png", reps=reps, paper=paper, envs=envs
+        )
         caption = "Aggregate Mean and IQM normalised scores" + (
             " (dashed: the paper's, digitised)" if paper else ""
         )
         if left_out:
             caption += f"; {', '.join(left_out)} left out: not run on all of {', '.join(envs)}"
+        if fewer := [env for env in scores.envs(*shown) if env not in envs]:
+            caption += (
+                f"; over {', '.join(envs)}: {', '.join(fewer)} left out, with fewer seeds so far"
+            )
         figures.append((path.name, caption))
     ablation = scores.untagged(ABLATION)
     if len(ablation) >= 3 and scores.envs(*ablation):

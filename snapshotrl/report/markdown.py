@@ -229,20 +229,18 @@ def algo_section(
         md += [f"No `{baseline}` runs for {scores.algo}: no comparisons.", ""]
         return md + [f"![{t}]({n})" for n, t in figures] + [""], {}
     comparisons = [
-        _compare(scores, v, baseline, envs, reps)
-        for v in variants
-        if (envs := scores.envs(v, baseline))
+        _compare(scores, v, baseline, reps) for v in variants if scores.envs(v, baseline)
     ]
     md += (
-        _against_baseline_table(comparisons, baseline)
+        _against_baseline_table(scores, comparisons, baseline)
         + _observations(scores, comparisons, baseline, reps)
         + _phase_end_table(scores, comparisons, baseline)
         + _mixed_starts_table(scores, baseline)
         + _phase_split_table(scores)
     )
-    shown = aggregate_variants(scores, baseline)[0]
+    shown, _, envs = aggregate_variants(scores, baseline)
     if len(shown) > 1 and paper and scores.algo in paper_curves():
-        md += _paper_comparison(scores, shown, baseline)
+        md += _paper_comparison(scores, shown, envs)
     headline = {
         f"{scores.algo}/{c.variant}": _headline_entry(scores, c, baseline, reps)
         for c in comparisons
@@ -340,7 +338,8 @@ class _Comparison:
     """A variant against the baseline, aggregated over the envs both have runs on."""
 
     variant: str
-    envs: list[str]
+    envs: list[str]  # the aggregates' (Scores.aggregate_envs)
+    all_envs: list[str]  # every env both have runs on: the per-env lines
     seeds: int  # per env, in the aggregates
     mean: Interval  # of the final normalised scores: point and 95% CI
     iqm: Interval
@@ -350,14 +349,14 @@ class _Comparison:
     few: bool = False  # one seed on a side: no interval to speak of
 
 
-def _compare(
-    scores: Scores, variant: str, baseline: str, envs: list[str], reps: int
-) -> _Comparison:
-    """The aggregates of ``variant`` over ``envs`` and, unless it is the baseline, how it does against it."""
+def _compare(scores: Scores, variant: str, baseline: str, reps: int) -> _Comparison:
+    """The aggregates of ``variant`` (over Scores.aggregate_envs) and, unless it is the
+    baseline, how it does against it."""
+    envs = scores.aggregate_envs(variant, baseline)
     finals = interval_estimates({"x": scores.matrix(variant, envs, final=True)}, reps=reps)["x"]
     mean, iqm_ = (tuple(float(np.ravel(a)[0]) for a in finals[k]) for k in ("Mean", "IQM"))
     seeds = scores.matrix(variant, envs).shape[0]
-    comparison = _Comparison(variant, envs, seeds, mean, iqm_)
+    comparison = _Comparison(variant, envs, scores.envs(variant, baseline), seeds, mean, iqm_)
     if variant == baseline:
         return comparison
     x, y = scores.matrix(variant, envs, final=True), scores.matrix(baseline, envs, final=True)
@@ -375,15 +374,18 @@ def _compare(
     return comparison
 
 
-def _against_baseline_table(comparisons: Sequence[_Comparison], baseline: str) -> list[str]:
+def _against_baseline_table(
+    scores: Scores, comparisons: Sequence[_Comparison], baseline: str
+) -> list[str]:
     """A row per variant: its aggregates, P(improvement) and sample-efficiency ratios."""
     md = [
         "### Against the baseline",
         "",
-        f"Over the envs both have runs on. Normalised final scores; ratio = {baseline}'s steps ÷ the method's. "
-        "Aggregates take the same number of seeds on every env (rliable's stratified bootstrap needs a full "
-        "matrix): the first n by seed, n = the fewest any of these envs has (`runs` = n × envs); the "
-        "per-env tables use all.",
+        f"Normalised final scores; ratio = {baseline}'s steps ÷ the method's. Aggregates take the same "
+        "number of seeds on every env (rliable's stratified bootstrap needs a full matrix): the first n "
+        "by seed (`runs` = n × envs), over the envs both have at least n runs on, n chosen to keep the "
+        "most runs (at a tie, more envs), so that an env with fewer seeds than the rest so far stays out "
+        "rather than cutting every env to its seeds. The per-env tables and lines use all runs.",
         "",
         "| variant | envs | runs | Mean | IQM | P(variant > baseline) | ratio at baseline's final | ratio at 50% of it |",
         "|---|---|---|---|---|---|---|---|",
@@ -400,7 +402,21 @@ def _against_baseline_table(comparisons: Sequence[_Comparison], baseline: str) -
             _ratio_text(c.ratios[f][0], None if c.few else c.ratios[f][1]) for f in (1.0, 0.5)
         )
         md.append(row + f" {_fmt(*c.poi, seeds=1 if c.few else 2)} | {at} | {half} |")
-    return md
+    notes = [
+        f"- {c.variant}: {env} left out of the aggregates ({_seed_counts(scores, c, env, baseline)}, "
+        f"against {c.seeds} in them)"
+        for c in comparisons
+        for env in c.all_envs
+        if env not in c.envs
+    ]
+    return md + ([""] + notes if notes else [])
+
+
+def _seed_counts(scores: Scores, c: _Comparison, env: str, baseline: str) -> str:
+    counts = [len(scores.curves[v][env]) for v in (c.variant, baseline)]
+    if counts[0] == counts[1]:
+        return f"{counts[0]} run{'s' if counts[0] > 1 else ''} a side"
+    return f"{counts[0]} runs of it, {counts[1]} of {baseline}"
 
 
 def _headline_entry(scores: Scores, c: _Comparison, baseline: str, reps: int) -> dict[str, Any]:
@@ -420,11 +436,12 @@ def _headline_entry(scores: Scores, c: _Comparison, baseline: str, reps: int) ->
             "ci": None if min(end.runs) < 2 else end.difference[1:],
             "runs": end.runs,
         }
-        for env in c.envs
+        for env in c.all_envs
         if (end := _phase_end(scores, c, env, baseline)) is not None
     }
     return {
         "envs": c.envs,
+        "left_out_envs": [env for env in c.all_envs if env not in c.envs],
         "runs": c.seeds * len(c.envs),
         "steps": int(scores.steps[-1]),
         "final_mean": c.mean,
@@ -447,7 +464,7 @@ def _observations(
         _env_observation(scores, c, env, baseline, reps)
         for c in comparisons
         if c.poi is not None
-        for env in c.envs
+        for env in c.all_envs
     ]
     return [
         "",
@@ -537,7 +554,7 @@ def _phase_end_table(
     starts."""
     rows = []
     for c in comparisons:
-        for env in c.envs:
+        for env in c.all_envs:
             if (end := _phase_end(scores, c, env, baseline)) is None:
                 continue
             difference = ": ".join(_difference_text(end.difference, min(end.runs)))
@@ -679,14 +696,14 @@ def _reached(
     return f"{_ratio_text(r, interval)} as fast ({steps} vs {r['baseline_steps'] / 1000:.0f}k)"
 
 
-def _paper_comparison(scores: Scores, variants: Sequence[str], baseline: str) -> list[str]:
-    """Our mean final scores next to the paper's aggregate at the same step, where its curves reach."""
+def _paper_comparison(scores: Scores, variants: Sequence[str], envs: Sequence[str]) -> list[str]:
+    """Our mean final scores over ``envs`` next to the paper's aggregate at the same step, where
+    its curves reach."""
     reference = paper_curves()
     names = PAPER_NAMES.get(scores.algo, {})
     steps = np.array(reference["steps"])
     step = int(scores.steps[-1])
     at = int(np.argmin(np.abs(steps - step)))
-    envs = scores.envs(*variants)
     spacing = float(np.median(np.diff(steps)))
     if (
         at == 0 or step > steps[-1] + 1.5 * spacing

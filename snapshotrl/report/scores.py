@@ -437,6 +437,24 @@ class Scores:
             common = have if common is None else common & have
         return sorted(common or ())
 
+    def aggregate_envs(self, *variants: str) -> list[str]:
+        """The envs an aggregate of ``variants`` is taken over. Of the envs they all have runs
+        on, those with at least n runs of each, n chosen to keep the most runs (n x envs; at a
+        tie, more envs): an env with fewer seeds than the rest so far stays out, rather than
+        cutting every env down to its seeds (rliable's bootstrap needs as many runs on each).
+
+        With 5 seeds on three envs and 1 on a fourth, the three (15 runs, not 4); once all
+        six envs have 3 seeds, the six (18 runs, not 15)."""
+        envs = self.envs(*variants)
+        seeds = {env: min(len(self.curves[v][env]) for v in variants) for env in envs}
+        if not seeds:
+            return []
+        n = max(
+            sorted(set(seeds.values())),
+            key=lambda k: (k * sum(s >= k for s in seeds.values()), -k),
+        )
+        return [env for env in envs if seeds[env] >= n]
+
     def matrix(self, variant: str, envs: Sequence[str], final: bool = False) -> np.ndarray:
         """``(runs, tasks, steps)`` (or ``(runs, tasks)`` of final scores), with as many runs
         per env as the env with the fewest (rliable's bootstrap needs a full matrix)."""

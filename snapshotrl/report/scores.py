@@ -334,6 +334,22 @@ def _from_builtin_card(entry: dict[str, Any]) -> bool:
     return str(entry.get("teacher_how", "")).startswith(_BUILTIN_HOWS)
 
 
+def _read_card(env_id: str, entry: dict[str, Any]) -> bool:
+    """Put the built-in card's teacher's return in ``entry``, saying on stderr when it replaces
+    another; whether ``entry`` changed. Raises ValueError where no card has one."""
+    teacher, how = teacher_return(env_id), _builtin_how(env_id)
+    if (entry.get("teacher"), entry.get("teacher_how")) == (teacher, how):
+        return False
+    if "teacher" in entry and entry["teacher"] != teacher:
+        print(
+            f"report: {env_id}'s teacher's return is now {teacher:g} ({how.split(':')[0]}), "
+            f"was {entry['teacher']:g}",
+            file=sys.stderr,
+        )
+    entry["teacher"], entry["teacher_how"] = teacher, how
+    return True
+
+
 def reference_scores(
     env_ids: Iterable[str], path: str | Path | None = None, *, skip_missing: bool = False
 ) -> dict[str, dict[str, Any]]:
@@ -362,24 +378,14 @@ def reference_scores(
             changed = True
         if "teacher" not in entry or _from_builtin_card(entry):
             try:
-                teacher = teacher_return(env_id)
+                changed |= _read_card(env_id, entry)
             except ValueError:
-                if "teacher" in entry:  # its card is gone: the stored return still holds
+                if "teacher" not in entry:
+                    if not skip_missing:
+                        raise
+                    missing.add(env_id)
                     continue
-                if not skip_missing:
-                    raise
-                missing.add(env_id)
-                continue
-            how = _builtin_how(env_id)
-            if (entry.get("teacher"), entry.get("teacher_how")) != (teacher, how):
-                if "teacher" in entry and entry["teacher"] != teacher:
-                    print(
-                        f"report: {env_id}'s teacher's return is now {teacher:g} ({how.split(':')[0]}), "
-                        f"was {entry['teacher']:g}",
-                        file=sys.stderr,
-                    )
-                entry["teacher"], entry["teacher_how"] = teacher, how
-                changed = True
+                # its card is gone: the stored return still holds
         if entry["teacher"] == entry["random"]:
             raise ValueError(
                 f"{env_id}: the teacher's and random returns are equal; cannot normalise"

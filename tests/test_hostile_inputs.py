@@ -8,6 +8,7 @@ import io
 import json
 import os
 import pickle
+import re
 import subprocess
 import sys
 import zipfile
@@ -500,3 +501,23 @@ def test_a_dataset_of_an_env_of_its_own_without_a_time_limit_works(tmp_path):
         _, _, terminated, truncated, _ = env.step(np.zeros(1))
         if terminated or truncated:
             env.reset()
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("nonsense", "not a references file (Expecting value"),
+        ("[1]", "not a references file: it should map env ids to entries"),
+        ('{"Hopper-v4": 5}', "Hopper-v4's entry should be an object"),
+        ('{"Hopper-v4": {"teacher": "x"}}', "Hopper-v4's teacher should be a number, got 'x'"),
+        ('{"Hopper-v4": {"random": NaN, "teacher": 1.0}}', "Hopper-v4's random should be a number"),
+    ],
+)
+def test_a_broken_references_file_is_one_line(tmp_path, capsys, text, message):
+    from snapshotrl import report
+
+    path = tmp_path / "refs.json"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=re.escape(message)):
+        report.reference_scores(["Hopper-v4"], path)
+    assert path.read_text() == text  # left as it was

@@ -334,6 +334,33 @@ def _from_builtin_card(entry: dict[str, Any]) -> bool:
     return str(entry.get("teacher_how", "")).startswith(_BUILTIN_HOWS)
 
 
+def _read_references(path: str | Path) -> dict[str, dict[str, Any]]:
+    """A references file, checked: ``{env: {"random": number, "teacher": number, ...}}``, either
+    number left out to be measured or read from the built-in card. ValueError, in one line, if
+    it is anything else."""
+    example = '{"Hopper-v4": {"teacher": 3580.8}}'
+    try:
+        stored = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(
+            f"{path}: not a references file ({error}); one looks like {example}"
+        ) from None
+    if not isinstance(stored, dict):
+        raise ValueError(
+            f"{path}: not a references file: it should map env ids to entries, like {example}"
+        )
+    for env_id, entry in stored.items():
+        if not isinstance(entry, dict):
+            raise ValueError(
+                f"{path}: {env_id}'s entry should be an object, like {example}; got {entry!r}"
+            )
+        for key in ("random", "teacher"):
+            value = entry.get(key, 0.0)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
+                raise ValueError(f"{path}: {env_id}'s {key} should be a number, got {value!r}")
+    return stored
+
+
 def _read_card(env_id: str, entry: dict[str, Any]) -> bool:
     """Put the built-in card's teacher's return in ``entry``, saying on stderr when it replaces
     another; whether ``entry`` changed. Raises ValueError where no card has one."""
@@ -363,9 +390,7 @@ def reference_scores(
 
     An env with no teacher's return (none in ``path``, no built-in teacher) is an error, or
     with ``skip_missing`` left out of the answer (its random return is still stored)."""
-    stored: dict[str, dict[str, Any]] = {}
-    if path is not None and Path(path).exists():
-        stored = json.loads(Path(path).read_text())
+    stored = _read_references(path) if path is not None and Path(path).exists() else {}
     changed = False
     missing = set()
     for env_id in sorted(set(env_ids)):

@@ -1032,8 +1032,13 @@ def run_sweep(
     def start_more() -> None:
         per_step, slower = {}, 1.0
         if until is not None:  # the history, and how much slower than it the sweep's runs go
-            ours = [c.name for c in pending.values()] + result.done
+            under_way = [c.name for c in pending.values()]
+            ours = under_way + result.done
             per_step = seconds_per_step(out, exclude=ours)
+            # Where this sweep's own finished runs are all there is to go by, they are the
+            # history (the pace below holds them to the others, so it cannot use them).
+            for key, times in seconds_per_step(out, exclude=under_way).items():
+                per_step.setdefault(key, times)
             if (found := pace(out, ours)) and found[0] > 1:
                 slower = found[0]
                 if abs(slower / told[0] - 1) > 0.05:

@@ -804,6 +804,28 @@ def test_until_starts_runs_with_no_estimate_and_stops_them_at_the_deadline(
     assert "1 finished now, 0 before, 0 failed, 2 left for later" in printed
 
 
+def test_a_first_sweep_of_a_kind_goes_by_its_own_finished_runs(tmp_path, monkeypatch, capsys):
+    """Nothing here to estimate from: the first two start anyway. Once they have finished, in
+    1000 s each, their times are the estimate, and a third that would not end in time is left
+    for later rather than started to be cut off at the deadline."""
+    sweep, fake, clock = fake_sweep(tmp_path, monkeypatch)
+    spec = {"env": "Pendulum-v1", "method": "baseline", "seed": [1, 2, 3, 4]}
+    cells = grid({**spec, "total_timesteps": 1000})
+    start, get, fake.seconds = clock[0], fake.get, 1000.0
+
+    def finish(ref):  # the run's files as a finished run of 1000 s leaves them
+        timed_run(tmp_path / ref, 1000.0)
+        return get(ref)
+
+    fake.get = finish
+    result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False, until=start + 1900)
+    assert [t - start for _, t in fake.started] == [0.0, 0.0]  # 1000 + 1.1 x 1000 > 1900
+    assert list(result.later) == [c.name for c in cells[2:]] and result.ok
+    printed = capsys.readouterr().out
+    assert printed.count("no finished td3 Pendulum-v1 run on this processor") == 2
+    assert f"later  {cells[2].name}: needs about 18 min (its estimate + 10%)" in printed
+
+
 def test_a_cell_run_until_a_time_stops_with_a_checkpoint_and_resumes(tmp_path):
     [cell] = grid({"env": "Pendulum-v1", "method": "baseline", "seed": 1, **TINY})
     outcome = run_cell(cell, str(tmp_path), until=time.time() - 1)  # already past: at once

@@ -746,6 +746,17 @@ def fake_sweep(tmp_path, monkeypatch, cluster_cpus=0):
     return sweep, fake, clock
 
 
+def runs_finish_in(fake, folder, seconds):
+    """The fake Ray's runs take ``seconds`` and leave the files a finished run of that long does."""
+    get, fake.seconds = fake.get, seconds
+
+    def finish(ref):
+        timed_run(folder / ref, seconds)
+        return get(ref)
+
+    fake.get = finish
+
+
 def test_a_sweep_until_a_time_starts_runs_as_cores_free_and_leaves_the_rest(
     tmp_path, monkeypatch, capsys
 ):
@@ -810,14 +821,8 @@ def test_a_first_sweep_of_a_kind_goes_by_its_own_finished_runs(tmp_path, monkeyp
     for later rather than started to be cut off at the deadline."""
     sweep, fake, clock = fake_sweep(tmp_path, monkeypatch)
     spec = {"env": "Pendulum-v1", "method": "baseline", "seed": [1, 2, 3, 4]}
-    cells = grid({**spec, "total_timesteps": 1000})
-    start, get, fake.seconds = clock[0], fake.get, 1000.0
-
-    def finish(ref):  # the run's files as a finished run of 1000 s leaves them
-        timed_run(tmp_path / ref, 1000.0)
-        return get(ref)
-
-    fake.get = finish
+    cells, start = grid({**spec, "total_timesteps": 1000}), clock[0]
+    runs_finish_in(fake, tmp_path, 1000.0)
     result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False, until=start + 1900)
     assert [t - start for _, t in fake.started] == [0.0, 0.0]  # 1000 + 1.1 x 1000 > 1900
     assert list(result.later) == [c.name for c in cells[2:]] and result.ok
@@ -885,14 +890,8 @@ def test_a_sweep_until_a_time_goes_by_its_own_runs_when_the_machine_is_slower_to
     """The history says 500 s a run, but today's runs take 1000 s. Once two have finished, the
     sweep scales its estimates by 2 and starts no run that would be cut off."""
     sweep, fake, clock = fake_sweep(tmp_path, monkeypatch)
-    cells = until_cells(tmp_path, seeds=(1, 2, 3, 4))
-    start, get, fake.seconds = clock[0], fake.get, 1000.0
-
-    def finish(ref):  # the run's files as a finished run of 1000 s leaves them
-        timed_run(tmp_path / ref, 1000.0)
-        return get(ref)
-
-    fake.get = finish
+    cells, start = until_cells(tmp_path, seeds=(1, 2, 3, 4)), clock[0]
+    runs_finish_in(fake, tmp_path, 1000.0)
     result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False, until=start + 2000)
     # At 1000 s the history's 1.1 x 500 s would fit in the 1000 s left; 1.1 x 1000 s does not.
     assert [t - start for _, t in fake.started] == [0.0, 0.0]

@@ -260,9 +260,11 @@ def plot_parameter(
 def aggregate_variants(scores: Scores, baseline: str) -> tuple[list[str], list[str], list[str]]:
     """The main variants the aggregate sets side by side, those it leaves out, and its envs."""
     with_baseline = [v for v in scores.untagged(HEADLINE) if scores.envs(v, baseline)]
-    # The aggregate is over the envs the baseline and s3rl share; a method run on fewer envs (jsrl
-    # on Hopper only, say) stays out of it rather than shrinking it to those envs.
-    core = [v for v in with_baseline if v == baseline or scores.variants[v] == Variant("s3rl")]
+    # The aggregate is over the envs the baseline shares with the plain baseline and s3rl; a method
+    # run on fewer envs (jsrl on Hopper only, say) stays out of it rather than shrinking it to
+    # those envs. (With --baseline s3rl, over what s3rl shares with the plain baseline.)
+    main = (Variant("baseline"), Variant("s3rl"))
+    core = [v for v in with_baseline if v == baseline or scores.variants[v] in main]
     envs = scores.aggregate_envs(*(core if len(core) > 1 else with_baseline))
     shown = [v for v in with_baseline if set(envs) <= set(scores.envs(v))]
     return shown, [v for v in with_baseline if v not in shown], envs
@@ -281,7 +283,7 @@ def draw_figures(
     if baseline not in scores.curves:
         return figures
     shown, left_out, envs = aggregate_variants(scores, baseline)
-    if len(shown) > 1:
+    if len(shown) > 1 and envs:
         path = plot_aggregate(
             scores, shown, out / f"{algo}_aggregate.png", reps=reps, paper=paper, envs=envs
         )

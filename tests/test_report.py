@@ -368,10 +368,50 @@ def test_a_stored_reference_from_a_built_in_card_follows_the_card(tmp_path, caps
     assert refs["Ant-v4"]["teacher"] == card["eval_return_mean"] != 3659.11
     assert refs["Ant-v4"]["teacher_how"].startswith("the card of the built-in TD3 teacher")
     assert refs["Ant-v4"]["random"] == -47.0 and refs["Hopper-v4"]["teacher"] == 1234.0
-    assert "Ant-v4's teacher's return is now" in capsys.readouterr().err
-    assert json.loads(path.read_text())["Ant-v4"]["teacher"] == card["eval_return_mean"]
+    assert "Ant-v4's teacher's return for td3 runs is now" in capsys.readouterr().err
+    stored = json.loads(path.read_text())
+    assert stored["Ant-v4"]["td3"]["teacher"] == card["eval_return_mean"]
+    assert "teacher" not in stored["Ant-v4"]  # the one-for-all return from a card is gone
     report.reference_scores(["Ant-v4"], path)  # stored and current agree: nothing to say
     assert capsys.readouterr().err == ""
+
+
+def _card_return(name):
+    return json.loads((REPO / f"snapshotrl/builtin_teachers/{name}.json").read_text())[
+        "eval_return_mean"
+    ]
+
+
+def test_each_algorithms_runs_are_normalised_by_the_teacher_its_students_learn_from(tmp_path):
+    # Swimmer-v4's TD3 teacher scores 58, its PPO teacher 303: PPO's runs there measured
+    # against the TD3 card would score about 5 times as far from 0, and outweigh PPO's other
+    # envs in its aggregate. Humanoid-v4 has no TD3 teacher: TD3's runs there take the one
+    # `--teacher builtin` gives them (PPO's).
+    path = tmp_path / "refs.json"  # random returns given, not measured (that takes a while)
+    path.write_text(
+        json.dumps({e: {"random": 1.0} for e in ("Swimmer-v4", "Hopper-v4", "Humanoid-v4")})
+    )
+    pairs = [("Swimmer-v4", "td3"), ("Swimmer-v4", "ppo"), ("Hopper-v4", "sac")]
+    refs = report.references_by_algorithm([*pairs, ("Humanoid-v4", "td3")], path)
+    assert refs["td3"]["Swimmer-v4"]["teacher"] == _card_return("Swimmer-v4-td3")
+    assert refs["ppo"]["Swimmer-v4"]["teacher"] == _card_return("Swimmer-v4-ppo")
+    assert refs["sac"]["Hopper-v4"]["teacher"] == _card_return("Hopper-v4-sac")
+    assert refs["td3"]["Humanoid-v4"]["teacher"] == _card_return("Humanoid-v4-ppo")
+    assert refs["td3"]["Humanoid-v4"]["teacher_how"].startswith("the card of the built-in PPO")
+    assert refs["td3"]["Swimmer-v4"]["random"] == refs["ppo"]["Swimmer-v4"]["random"]
+    # One algorithm's and one env's returns given by hand are kept; the rest follow the cards.
+    stored = json.loads(path.read_text())
+    stored["Swimmer-v4"]["ppo"] = {"teacher": 250.0}
+    stored["Hopper-v4"]["teacher"] = 2000.0
+    path.write_text(json.dumps(stored))
+    again = report.references_by_algorithm([*pairs, ("Hopper-v4", "td3")], path)
+    assert again["ppo"]["Swimmer-v4"]["teacher"] == 250.0
+    assert again["td3"]["Swimmer-v4"]["teacher"] == _card_return("Swimmer-v4-td3")
+    assert again["sac"]["Hopper-v4"]["teacher"] == again["td3"]["Hopper-v4"]["teacher"] == 2000.0
+    assert (
+        report.reference_scores(["Swimmer-v4"], path, algorithm="ppo")["Swimmer-v4"]["teacher"]
+        == 250.0
+    )
 
 
 def test_no_runs_is_a_clear_error(tmp_path, capsys):
@@ -574,6 +614,29 @@ def test_an_env_with_fewer_seeds_so_far_stays_out_of_the_aggregate_not_in_it_at_
     assert "Ant-v4" not in scores.aggregate_envs("s3rl", "baseline")
     curves["s3rl"]["Swimmer-v4"] = curves["baseline"]["Swimmer-v4"] = np.stack([ramp] * 2)
     assert len(scores.aggregate_envs("s3rl", "baseline")) == 5  # 5 x 2 = 10 > 9
+
+
+def test_against_s3rl_the_aggregate_is_over_the_envs_it_shares_with_the_baseline():
+    # `--baseline s3rl` on the reproduction: jsrl on Hopper only and s3rl+mix on two other envs
+    # share no env with each other, so an aggregate over every method's common envs had none
+    # (and the report stopped at min() of nothing). It is over s3rl's envs with the baseline.
+    from snapshotrl.report.figures import aggregate_variants
+
+    steps = np.arange(0, 100_001, 5_000)
+    ramp = np.stack([np.linspace(0, 1, len(steps))] * 3)
+    runs_on = {
+        "baseline": ["HalfCheetah-v4", "Hopper-v4", "Walker2d-v4"],
+        "s3rl": ["HalfCheetah-v4", "Hopper-v4", "Walker2d-v4"],
+        "jsrl": ["Hopper-v4"],
+        "s3rl+mix": ["HalfCheetah-v4", "Walker2d-v4"],
+    }
+    curves = {v: {env: ramp for env in envs} for v, envs in runs_on.items()}
+    variants = {v: report.Variant(v) for v in runs_on}
+    scores = report.Scores("td3", steps, curves, {}, {}, variants=variants)
+    for baseline in ("s3rl", "baseline"):
+        shown, left_out, envs = aggregate_variants(scores, baseline)
+        assert envs == runs_on["s3rl"], baseline
+        assert set(shown) == {"baseline", "s3rl"} and set(left_out) == {"jsrl", "s3rl+mix"}
 
 
 def test_the_teacher_figure_has_the_built_in_teachers_point_and_the_baselines_level(

@@ -6,8 +6,9 @@ sweep`` write them) and writes ``report/report.md`` with its tables and PNG figu
 
 * **Normalised score** per env: ``(return - random) / (teacher - random)``, where ``random`` is
   the mean return of uniformly random actions (100 episodes, measured once and stored in
-  ``reference_scores.json``) and ``teacher`` the score on the card of the env's built-in
-  teacher (10 deterministic episodes). 0 is random play, 1 is the teacher.
+  ``reference_scores.json``) and ``teacher`` the score on the card of the built-in teacher
+  that ``--teacher builtin`` gives a student of the run's algorithm (10 deterministic
+  episodes): 0 is random play, 1 the teacher that algorithm's students learn from.
 * **A run's score at a step** is its evaluation there (the mean of its deterministic episodes);
   its **final score** is the mean of its evaluations in the last 10% of its steps (275k-300k
   of a 300k run: 6 evaluations), because TD3's score swings from one evaluation to the next.
@@ -68,6 +69,7 @@ from .scores import (
     measure_random_return,
     normalise,
     reference_scores,
+    references_by_algorithm,
     teacher_return,
 )  # noqa: F401
 from .stats import (  # noqa: F401
@@ -93,6 +95,7 @@ __all__ = [
     "Variant",
     "find_runs",
     "reference_scores",
+    "references_by_algorithm",
     "normalise",
     "iqm",
     "final_score",
@@ -142,14 +145,15 @@ def write_report(
             f"no {baseline!r} runs to compare with; the variants here: {', '.join(variants)}"
         )
     out.mkdir(parents=True, exist_ok=True)
-    references = reference_scores(
-        {r.env_id for r in runs},
+    references = references_by_algorithm(
+        {(r.env_id, r.algo) for r in runs},
         references_path or out / "reference_scores.json",
         skip_missing=True,
     )
     # An env with no teacher's return cannot be normalised: its runs are left out, and named.
-    left_out = Counter(r.env_id for r in runs if r.env_id not in references)
-    runs = [r for r in runs if r.env_id in references]
+    known = lambda r: r.env_id in references.get(r.algo, {})  # noqa: E731
+    left_out = Counter(r.env_id for r in runs if not known(r))
+    runs = [r for r in runs if known(r)]
     if not runs:
         raise ValueError(
             f"no teacher's return to normalise {', '.join(sorted(left_out))} with: give it in a "
@@ -161,8 +165,10 @@ def write_report(
     md = header_section(runs, roots, references, reps=reps, command=command, x=x, left_out=left_out)
     headline: dict[str, Any] = {}
     for algo in sorted({r.algo for r in runs if r.finished}):
-        scores = build_scores(runs, references, algo, x=x)
-        figures = draw_figures(scores, references, out, baseline=baseline, reps=reps, paper=paper)
+        scores = build_scores(runs, references[algo], algo, x=x)
+        figures = draw_figures(
+            scores, references[algo], out, baseline=baseline, reps=reps, paper=paper
+        )
         section, numbers = algo_section(scores, figures, baseline=baseline, reps=reps, paper=paper)
         md += section
         headline.update(numbers)

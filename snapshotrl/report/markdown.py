@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
@@ -50,10 +51,37 @@ def _ratio_text(ratio: dict[str, float], interval: tuple[float, float, float] | 
     return text
 
 
+def _references_table(
+    runs: Sequence[Run], references: dict[str, dict[str, dict[str, Any]]]
+) -> list[str]:
+    """Each env's random return and, per algorithm with runs there, the teacher's return that
+    normalises them (and whose card it is)."""
+    algos = sorted({r.algo for r in runs})
+    lines = [
+        "| env | random | " + " | ".join(f"teacher ({a.upper()} runs)" for a in algos) + " |",
+        "|---|---|" + "---|" * len(algos),
+    ]
+    for env in sorted({r.env_id for r in runs}):
+        mine = {a: references[a][env] for a in algos if env in references.get(a, {})}
+        random = next(iter(mine.values()))["random"]
+        cells = []
+        for algo in algos:
+            if algo not in mine or not any(r.env_id == env and r.algo == algo for r in runs):
+                cells.append("–")
+                continue
+            ref = mine[algo]
+            how = str(ref.get("teacher_how", ""))
+            found = re.match(r"the card of the built-in (\w+) teacher", how)
+            whose = f" ({found.group(1)}'s card)" if found else " (given)"
+            cells.append(f"{ref['teacher']:.1f}{whose}")
+        lines.append(f"| {env} | {random:.1f} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def header_section(
     runs: Sequence[Run],
     roots: Sequence[str | Path],
-    references: dict[str, Any],
+    references: dict[str, dict[str, dict[str, Any]]],
     *,
     reps: int,
     command: str,
@@ -75,8 +103,9 @@ def header_section(
         "## How the numbers are made",
         "",
         "- **Normalised score** = (return − random) / (teacher − random), per env: 0 is random play, "
-        "1 the teacher. `random`: mean return of uniform random actions; `teacher`: the card of the env's built-in teacher, TD3's where it has one "
-        "(both below, stored in `reference_scores.json`).",
+        "1 the teacher. `random`: mean return of uniform random actions; `teacher`: the card of the built-in teacher that "
+        "`--teacher builtin` gives a student of the run's algorithm, the one its s3rl runs learn from (its own algorithm's where one "
+        "ships, else the first shipped of TD3's, SAC's and PPO's). Both are below, stored in `reference_scores.json`.",
         "- A run's **score at a step** is its evaluation there (mean of its deterministic evaluation episodes); "
         "its **final score** is the mean of its evaluations in the last 10% of its steps.",
         "- **Mean** and **IQM** (interquartile mean) over envs and seeds with **95% stratified bootstrap CIs** "
@@ -92,12 +121,7 @@ def header_section(
         f"smoothed over {SMOOTH} evaluations; 95% CI from resampling seeds. `<x` : the method never reached the "
         "score (x is what the ratio would be had it reached it right after its last step).",
         "",
-        "| env | random | teacher |",
-        "|---|---|---|",
-        *[
-            f"| {e} | {references[e]['random']:.1f} | {references[e]['teacher']:.1f} |"
-            for e in sorted({r.env_id for r in runs})
-        ],
+        *_references_table(runs, references),
         "",
     ]
     if left_out:
@@ -239,7 +263,7 @@ def algo_section(
         + _phase_split_table(scores)
     )
     shown, _, envs = aggregate_variants(scores, baseline)
-    if len(shown) > 1 and paper and scores.algo in paper_curves():
+    if len(shown) > 1 and envs and paper and scores.algo in paper_curves():
         md += _paper_comparison(scores, shown, envs)
     headline = {
         f"{scores.algo}/{c.variant}": _headline_entry(scores, c, baseline, reps)

@@ -304,13 +304,14 @@ def measure_random_return(env_id: str, episodes: int = RANDOM_EPISODES, seed: in
     return total / episodes
 
 
-def teacher_return(env_id: str) -> float:
-    """The score on the card of the env's built-in teacher: TD3's where the env has one, else
-    the first shipped of SAC's and PPO's (one reference per env, whatever the student's
-    algorithm, so that scores compare across algorithms)."""
+def teacher_return(env_id: str, algorithm: str | None = None) -> float:
+    """The score on the card of the built-in teacher that plain ``builtin`` gives a student of
+    ``algorithm`` on ``env_id``: its own algorithm's where one ships, else the first shipped of
+    TD3's, SAC's and PPO's (``algorithm`` None: that first shipped). A score of 1 is the teacher
+    that algorithm's students learn from."""
     from ..builtin import builtin_card
 
-    card = builtin_card(env_id)
+    card = builtin_card(env_id, algorithm)
     if card is None and env_id not in builtin_teachers():
         raise ValueError(
             f"no built-in teacher for {env_id} to normalise with: give its teacher's return in a "
@@ -324,8 +325,8 @@ def teacher_return(env_id: str) -> float:
 _BUILTIN_HOWS = ("the card of the built-in ", "the built-in teacher's card")
 
 
-def _builtin_how(env_id: str) -> str:
-    algo = builtin_source(env_id).split(":")[1].upper()
+def _builtin_how(env_id: str, algorithm: str | None) -> str:
+    algo = builtin_source(env_id, algorithm).split(":")[1].upper()
     return f"the card of the built-in {algo} teacher: 10 deterministic episodes, seeds 0-9"
 
 
@@ -334,10 +335,15 @@ def _from_builtin_card(entry: dict[str, Any]) -> bool:
     return str(entry.get("teacher_how", "")).startswith(_BUILTIN_HOWS)
 
 
+def _check_number(path: str | Path, where: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
+        raise ValueError(f"{path}: {where} should be a number, got {value!r}")
+
+
 def _read_references(path: str | Path) -> dict[str, dict[str, Any]]:
-    """A references file, checked: ``{env: {"random": number, "teacher": number, ...}}``, either
-    number left out to be measured or read from the built-in card. ValueError, in one line, if
-    it is anything else."""
+    """A references file, checked: ``{env: {"random": number, "teacher": number,
+    "<algorithm>": {"teacher": number}, ...}}``, any number left out to be measured or read
+    from a built-in card. ValueError, in one line, if it is anything else."""
     example = '{"Hopper-v4": {"teacher": 3580.8}}'
     try:
         stored = json.loads(Path(path).read_text())
@@ -355,45 +361,92 @@ def _read_references(path: str | Path) -> dict[str, dict[str, Any]]:
                 f"{path}: {env_id}'s entry should be an object, like {example}; got {entry!r}"
             )
         for key in ("random", "teacher"):
-            value = entry.get(key, 0.0)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
-                raise ValueError(f"{path}: {env_id}'s {key} should be a number, got {value!r}")
+            if key in entry:
+                _check_number(path, f"{env_id}'s {key}", entry[key])
+        for key, value in entry.items():
+            if not isinstance(value, dict):
+                continue
+            if key not in ALGORITHMS:
+                raise ValueError(
+                    f"{path}: {env_id}'s {key!r} is not an algorithm ({', '.join(ALGORITHMS)}): "
+                    f'an object in an entry gives that algorithm\'s teacher, like {{"ppo": '
+                    f'{{"teacher": 3381.7}}}}'
+                )
+            if "teacher" in value:
+                _check_number(path, f"{env_id}'s {key} teacher", value["teacher"])
     return stored
 
 
-def _read_card(env_id: str, entry: dict[str, Any]) -> bool:
-    """Put the built-in card's teacher's return in ``entry``, saying on stderr when it replaces
-    another; whether ``entry`` changed. Raises ValueError where no card has one."""
-    teacher, how = teacher_return(env_id), _builtin_how(env_id)
-    if (entry.get("teacher"), entry.get("teacher_how")) == (teacher, how):
-        return False
-    if "teacher" in entry and entry["teacher"] != teacher:
+def _teacher_of(env_id: str, entry: dict[str, Any], algorithm: str) -> tuple[bool, bool]:
+    """Put the return that normalises ``algorithm``'s runs on ``env_id`` in ``entry[algorithm]``:
+    one given by hand there, else one given by hand for every algorithm (``entry["teacher"]``),
+    else the built-in card's, saying on stderr when it replaces another. Returns (whether
+    ``entry`` changed, whether there is a return); a card that is gone leaves a stored return
+    as it was."""
+    mine = entry.get(algorithm)
+    if isinstance(mine, dict) and "teacher" in mine and not _from_builtin_card(mine):
+        return False, True  # given by hand for this algorithm
+    if "teacher" in entry and not _from_builtin_card(entry):  # given by hand for every algorithm
+        return entry.pop(algorithm, None) is not None, True  # (a card's return it replaces)
+    # Files written before references were per algorithm: one return from a card, for all.
+    was = mine.get("teacher") if isinstance(mine, dict) else entry.get("teacher")
+    try:
+        teacher, how = teacher_return(env_id, algorithm), _builtin_how(env_id, algorithm)
+    except ValueError:
+        if isinstance(mine, dict) and "teacher" in mine:
+            return False, True  # its card is gone: the stored return still holds
+        if was is None:
+            return False, False
+        entry[algorithm] = {"teacher": was, "teacher_how": entry.get("teacher_how", "")}
+        return True, True
+    if isinstance(mine, dict) and (mine.get("teacher"), mine.get("teacher_how")) == (teacher, how):
+        return False, True
+    if was is not None and was != teacher:
         print(
-            f"report: {env_id}'s teacher's return is now {teacher:g} ({how.split(':')[0]}), "
-            f"was {entry['teacher']:g}",
+            f"report: {env_id}'s teacher's return for {algorithm} runs is now {teacher:g} "
+            f"({how.split(':')[0]}), was {was:g}",
             file=sys.stderr,
         )
-    entry["teacher"], entry["teacher_how"] = teacher, how
-    return True
+    entry[algorithm] = {"teacher": teacher, "teacher_how": how}
+    return True, True
 
 
-def reference_scores(
-    env_ids: Iterable[str], path: str | Path | None = None, *, skip_missing: bool = False
-) -> dict[str, dict[str, Any]]:
-    """``{env: {"random": r, "teacher": t, ...}}``: read from ``path`` where it has them, measured
-    (random) or read from the built-in teacher's card (teacher) where not, and written back.
+def _resolved(entry: dict[str, Any], algorithm: str) -> dict[str, Any]:
+    """``entry``'s references for ``algorithm``'s runs, flat: random, teacher and how."""
+    mine = entry.get(algorithm)
+    source = mine if isinstance(mine, dict) and "teacher" in mine else entry
+    flat = {key: entry[key] for key in ("random", "random_how") if key in entry}
+    flat["teacher"] = source["teacher"]
+    if "teacher_how" in source:
+        flat["teacher_how"] = source["teacher_how"]
+    return flat
 
-    A stored teacher's return that came from a built-in card follows the card: when a TD3
-    teacher ships for an env that was normalised by its PPO or SAC teacher's card, the
-    reference becomes the TD3 card's, with a line on stderr saying so. A return given by hand
-    (any other ``teacher_how``, or none) is kept as it is.
 
-    An env with no teacher's return (none in ``path``, no built-in teacher) is an error, or
-    with ``skip_missing`` left out of the answer (its random return is still stored)."""
+def references_by_algorithm(
+    runs_of: Iterable[tuple[str, str]],
+    path: str | Path | None = None,
+    *,
+    skip_missing: bool = False,
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """``{algorithm: {env: {"random": r, "teacher": t, ...}}}`` for the (env, algorithm) pairs
+    of ``runs_of``: read from ``path`` where it has them, measured (random, one per env) or
+    read from a built-in card (teacher) where not, and written back.
+
+    The teacher's return that normalises an algorithm's runs is the card of the teacher that
+    ``--teacher builtin`` gives that algorithm's student (:func:`teacher_return`), so 1 is the
+    teacher its students learn from. One read from a card follows the card: when an
+    algorithm's own teacher ships for an env, its runs there are normalised by it from then on,
+    with a line on stderr saying so. A return given by hand (any other ``teacher_how``, or
+    none) is kept: ``{env: {"teacher": t}}`` for every algorithm, ``{env: {"ppo": {"teacher":
+    t}}}`` for one.
+
+    A pair with no teacher's return (none in ``path``, no built-in teacher) is an error, or
+    with ``skip_missing`` left out of the answer (its env's random return is still stored)."""
+    runs_of = set(runs_of)
     stored = _read_references(path) if path is not None and Path(path).exists() else {}
     changed = False
-    missing = set()
-    for env_id in sorted(set(env_ids)):
+    answer: dict[str, dict[str, dict[str, Any]]] = {}
+    for env_id, algorithm in sorted(runs_of):
         entry = stored.setdefault(env_id, {})
         if "random" not in entry:
             entry["random"] = measure_random_return(env_id)
@@ -401,24 +454,42 @@ def reference_scores(
                 f"mean of {RANDOM_EPISODES} episodes of uniform random actions, seeds 0-{RANDOM_EPISODES - 1}"
             )
             changed = True
-        if "teacher" not in entry or _from_builtin_card(entry):
-            try:
-                changed |= _read_card(env_id, entry)
-            except ValueError:
-                if "teacher" not in entry:
-                    if not skip_missing:
-                        raise
-                    missing.add(env_id)
-                    continue
-                # its card is gone: the stored return still holds
-        if entry["teacher"] == entry["random"]:
+        entry_changed, known = _teacher_of(env_id, entry, algorithm)
+        changed |= entry_changed
+        if not known:
+            if not skip_missing:
+                teacher_return(env_id, algorithm)  # raises, saying what to do
+            continue
+        flat = _resolved(entry, algorithm)
+        if flat["teacher"] == flat["random"]:
             raise ValueError(
                 f"{env_id}: the teacher's and random returns are equal; cannot normalise"
             )
+        answer.setdefault(algorithm, {})[env_id] = flat
+    for env_id in {env_id for env_id, _ in runs_of}:  # older files' one return for all,
+        entry = stored[env_id]  # read from a card: now one per algorithm
+        if "teacher" in entry and _from_builtin_card(entry):
+            entry.pop("teacher"), entry.pop("teacher_how", None)
+            changed = True
     if changed and path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(json.dumps(stored, indent=2) + "\n")
-    return {env: entry for env, entry in stored.items() if env not in missing}
+    return answer
+
+
+def reference_scores(
+    env_ids: Iterable[str],
+    path: str | Path | None = None,
+    *,
+    algorithm: str = "td3",
+    skip_missing: bool = False,
+) -> dict[str, dict[str, Any]]:
+    """``{env: {"random": r, "teacher": t, ...}}`` for ``algorithm``'s runs on ``env_ids``:
+    :func:`references_by_algorithm` for one algorithm."""
+    found = references_by_algorithm(
+        ((env_id, algorithm) for env_id in env_ids), path, skip_missing=skip_missing
+    )
+    return found.get(algorithm, {})
 
 
 def normalise(returns: np.ndarray, random: float, teacher: float) -> np.ndarray:

@@ -513,6 +513,8 @@ def test_a_dataset_of_an_env_of_its_own_without_a_time_limit_works(tmp_path):
         ('{"Hopper-v4": {"random": NaN, "teacher": 1.0}}', "Hopper-v4's random should be a number"),
         ('{"Hopper-v4": {"tD3": {"teacher": 1.0}}}', "Hopper-v4's 'tD3' is not an algorithm"),
         ('{"Hopper-v4": {"ppo": {"teacher": "x"}}}', "Hopper-v4's ppo teacher should be a number"),
+        ('{"Hopper-v4": {"ppo": 250.0}}', "Hopper-v4's ppo should be an object like"),
+        ('{"Hopper-v4": {"teacher_how": {"a": 1}}}', "Hopper-v4's teacher_how should be a string"),
     ],
 )
 def test_a_broken_references_file_is_one_line(tmp_path, capsys, text, message):

@@ -414,6 +414,17 @@ def test_each_algorithms_runs_are_normalised_by_the_teacher_its_students_learn_f
     )
 
 
+def test_an_older_files_return_from_a_card_that_is_gone_holds_for_every_algorithm(tmp_path):
+    # Files of before per-algorithm references held one return for all; where no card is left
+    # to read (an env whose teacher was taken out), it stays, for TD3's runs and PPO's alike.
+    path = tmp_path / "refs.json"
+    how = "the card of the built-in TD3 teacher: 10 deterministic episodes, seeds 0-9"
+    env = "InvertedDoublePendulum-v4"
+    path.write_text(json.dumps({env: {"random": 1.0, "teacher": 100.0, "teacher_how": how}}))
+    for algo in ("td3", "ppo"):
+        assert report.reference_scores([env], path, algorithm=algo)[env]["teacher"] == 100.0
+
+
 def test_no_runs_is_a_clear_error(tmp_path, capsys):
     assert main(["report", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
     assert "no runs" in capsys.readouterr().err
@@ -860,6 +871,27 @@ def test_envs_with_no_teacher_to_normalise_with_are_left_out_and_named(tmp_path,
     assert "from 2 runs" in text and "| InvertedDoublePendulum-v4 |" not in text
     # Its stored entry is kept as it was; its teacher is still unknown.
     assert json.loads(refs.read_text())["InvertedDoublePendulum-v4"] == {"random": 1.0}
+    # With a teacher's return given for PPO's runs only, TD3's are what is left out.
+    ppo = root / "InvertedDoublePendulum-v4__ppo__baseline__seed1"
+    shutil.copytree(other, ppo)
+    (ppo / "config.json").write_text(
+        json.dumps({**config, "env_id": "InvertedDoublePendulum-v4", "algorithm": "ppo"})
+    )
+    per_algo = tmp_path / "per_algo.json"
+    per_algo.write_text(
+        json.dumps(
+            {
+                "Hopper-v4": REFERENCES["Hopper-v4"],
+                "InvertedDoublePendulum-v4": {"random": 1.0, "ppo": {"teacher": 50.0}},
+            }
+        )
+    )
+    argv2 = ["report", str(root), "--out", str(tmp_path / "r3"), "--reps", "100"]
+    assert main([*argv2, "--references", str(per_algo), "--no-paper"]) == 0
+    text = (tmp_path / "r3" / "report.md").read_text()
+    assert "**Envs left out (1):** InvertedDoublePendulum-v4, TD3 runs (1 runs)" in text
+    assert "| InvertedDoublePendulum-v4 | 1.0 | 50.0 (given) | – |" in text
+    shutil.rmtree(ppo)
     only = tmp_path / "only"
     shutil.copytree(other, only / other.name)
     argv = ["report", str(only), "--out", str(tmp_path / "r2"), "--references", str(refs)]

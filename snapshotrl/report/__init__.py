@@ -150,15 +150,22 @@ def write_report(
         references_path or out / "reference_scores.json",
         skip_missing=True,
     )
-    # An env with no teacher's return cannot be normalised: its runs are left out, and named.
+    # An env with no teacher's return cannot be normalised: its runs are left out, and named
+    # (with the algorithm, where only some of its algorithms' runs have one).
     known = lambda r: r.env_id in references.get(r.algo, {})  # noqa: E731
-    left_out = Counter(r.env_id for r in runs if not known(r))
-    runs = [r for r in runs if known(r)]
-    if not runs:
+    some = {env for refs in references.values() for env in refs}
+    left_out = Counter(
+        r.env_id if r.env_id not in some else f"{r.env_id}, {r.algo.upper()} runs"
+        for r in runs
+        if not known(r)
+    )
+    if not any(known(r) for r in runs):
+        missing = sorted({r.env_id for r in runs})
         raise ValueError(
-            f"no teacher's return to normalise {', '.join(sorted(left_out))} with: give it in a "
-            f'--references file ({{"{min(left_out)}": {{"teacher": ...}}}})'
+            f"no teacher's return to normalise {', '.join(missing)} with: give it in a "
+            f'--references file ({{"{missing[0]}": {{"teacher": ...}}}})'
         )
+    runs = [r for r in runs if known(r)]
     if x not in X_AXES:
         raise ValueError(f"x must be one of {', '.join(X_AXES)}, got {x!r}")
     paper = paper and x == X_AXES[0]  # the paper's curves are over the student's steps

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..runs import RunDir
 from .figures import PAPER_NAMES, aggregate_variants, paper_curves
-from .scores import HEADLINE, MIXED, MIXED_AGAINST, Run, Scores, Variant
+from .scores import HEADLINE, MIXED, MIXED_AGAINST, Run, Scores, Variant, from_builtin_card
 from .stats import (
     MIN_SEEDS_FOR_A_VERDICT,
     SMOOTH,
@@ -70,9 +70,14 @@ def _references_table(
                 cells.append("–")
                 continue
             ref = mine[algo]
-            how = str(ref.get("teacher_how", ""))
-            found = re.match(r"the card of the built-in (\w+) teacher", how)
-            whose = f" ({found.group(1)}'s card)" if found else " (given)"
+            found = re.match(r"the card of the built-in (\w+) teacher", str(ref.get("teacher_how")))
+            whose = (
+                f" ({found.group(1)}'s card)"
+                if found
+                else " (a built-in card)"
+                if from_builtin_card(ref)
+                else " (given)"
+            )
             cells.append(f"{ref['teacher']:.1f}{whose}")
         lines.append(f"| {env} | {random:.1f} | " + " | ".join(cells) + " |")
     return lines
@@ -130,7 +135,8 @@ def header_section(
             + ", ".join(f"{e} ({n} runs)" for e, n in sorted(left_out.items()))
             + ": no teacher's return to normalise their runs with (no built-in teacher with a "
             "score on its card; give one "
-            'in a `--references` file, `{"<env>": {"teacher": <return>}}`).',
+            'in a `--references` file, `{"<env>": {"teacher": <return>}}`, or for one algorithm '
+            '`{"<env>": {"td3": {"teacher": <return>}}}`).',
             "",
         ]
     if unfinished:

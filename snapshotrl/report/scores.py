@@ -330,14 +330,14 @@ def _builtin_how(env_id: str, algorithm: str | None) -> str:
     return f"the card of the built-in {algo} teacher: 10 deterministic episodes, seeds 0-9"
 
 
-def _from_builtin_card(entry: dict[str, Any]) -> bool:
+def from_builtin_card(entry: dict[str, Any]) -> bool:
     """Whether a stored teacher's return was read from a built-in card (not given by hand)."""
     return str(entry.get("teacher_how", "")).startswith(_BUILTIN_HOWS)
 
 
-def _check_number(path: str | Path, where: str, value: Any) -> None:
+def _check_number(path: str | Path, what: str, value: Any) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
-        raise ValueError(f"{path}: {where} should be a number, got {value!r}")
+        raise ValueError(f"{path}: {what} should be a number, got {value!r}")
 
 
 def _read_references(path: str | Path) -> dict[str, dict[str, Any]]:
@@ -360,21 +360,33 @@ def _read_references(path: str | Path) -> dict[str, dict[str, Any]]:
             raise ValueError(
                 f"{path}: {env_id}'s entry should be an object, like {example}; got {entry!r}"
             )
-        for key in ("random", "teacher"):
-            if key in entry:
-                _check_number(path, f"{env_id}'s {key}", entry[key])
+        _check_fields(path, f"{env_id}'s", entry)
         for key, value in entry.items():
-            if not isinstance(value, dict):
-                continue
-            if key not in ALGORITHMS:
+            if key in ALGORITHMS:
+                if not isinstance(value, dict):
+                    raise ValueError(
+                        f"{path}: {env_id}'s {key} should be an object like "
+                        f'{{"teacher": 3381.7}}, got {value!r}'
+                    )
+                _check_fields(path, f"{env_id}'s {key}", value)
+            elif isinstance(value, dict):
                 raise ValueError(
                     f"{path}: {env_id}'s {key!r} is not an algorithm ({', '.join(ALGORITHMS)}): "
                     f'an object in an entry gives that algorithm\'s teacher, like {{"ppo": '
                     f'{{"teacher": 3381.7}}}}'
                 )
-            if "teacher" in value:
-                _check_number(path, f"{env_id}'s {key} teacher", value["teacher"])
     return stored
+
+
+def _check_fields(path: str | Path, where: str, entry: dict[str, Any]) -> None:
+    """The numbers and the how-strings of a references entry (or of one algorithm's), named
+    ``where`` ("Hopper-v4's", "Hopper-v4's ppo") in the error."""
+    for key in ("random", "teacher"):
+        if key in entry:
+            _check_number(path, f"{where} {key}", entry[key])
+    for key in ("random_how", "teacher_how"):
+        if key in entry and not isinstance(entry[key], str):
+            raise ValueError(f"{path}: {where} {key} should be a string, got {entry[key]!r}")
 
 
 def _teacher_of(env_id: str, entry: dict[str, Any], algorithm: str) -> tuple[bool, bool]:
@@ -384,12 +396,12 @@ def _teacher_of(env_id: str, entry: dict[str, Any], algorithm: str) -> tuple[boo
     ``entry`` changed, whether there is a return); a card that is gone leaves a stored return
     as it was."""
     mine = entry.get(algorithm)
-    if isinstance(mine, dict) and "teacher" in mine and not _from_builtin_card(mine):
+    if isinstance(mine, dict) and "teacher" in mine and not from_builtin_card(mine):
         return False, True  # given by hand for this algorithm
-    if "teacher" in entry and not _from_builtin_card(entry):  # given by hand for every algorithm
+    if "teacher" in entry and not from_builtin_card(entry):  # given by hand for every algorithm
         return entry.pop(algorithm, None) is not None, True  # (a card's return it replaces)
     # Files written before references were per algorithm: one return from a card, for all.
-    was = mine.get("teacher") if isinstance(mine, dict) else entry.get("teacher")
+    was = mine["teacher"] if isinstance(mine, dict) and "teacher" in mine else entry.get("teacher")
     try:
         teacher, how = teacher_return(env_id, algorithm), _builtin_how(env_id, algorithm)
     except ValueError:
@@ -466,9 +478,9 @@ def references_by_algorithm(
                 f"{env_id}: the teacher's and random returns are equal; cannot normalise"
             )
         answer.setdefault(algorithm, {})[env_id] = flat
-    for env_id in {env_id for env_id, _ in runs_of}:  # older files' one return for all,
-        entry = stored[env_id]  # read from a card: now one per algorithm
-        if "teacher" in entry and _from_builtin_card(entry):
+    for env_id in {env_id for env_id, _ in runs_of} & set(builtin_teachers()):
+        entry = stored[env_id]  # older files' one return from a card for all: now per algorithm
+        if "teacher" in entry and from_builtin_card(entry):  # (kept where no card is left)
             entry.pop("teacher"), entry.pop("teacher_how", None)
             changed = True
     if changed and path is not None:

@@ -100,7 +100,7 @@ def test_sweep_files_are_toml(tmp_path):
 REPO = Path(__file__).resolve().parents[1]
 # sweep file -> envs whose teacher is still to ship
 NO_TEACHER_YET: dict[str, set[str]] = {
-    "more_envs.toml": {"Swimmer-v4", "Humanoid-v4"},
+    "more_envs.toml": {"Humanoid-v4"},
 }
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
@@ -15,7 +14,7 @@ import numpy as np
 
 from ..runs import RunDir
 from .figures import PAPER_NAMES, aggregate_variants, paper_curves
-from .scores import HEADLINE, MIXED, MIXED_AGAINST, Run, Scores, Variant, from_builtin_card
+from .scores import HEADLINE, MIXED, MIXED_AGAINST, Run, Scores, Variant, card_of
 from .stats import (
     MIN_SEEDS_FOR_A_VERDICT,
     SMOOTH,
@@ -64,21 +63,9 @@ def _references_table(
     for env in sorted({r.env_id for r in runs}):
         mine = {a: references[a][env] for a in algos if env in references.get(a, {})}
         random = next(iter(mine.values()))["random"]
-        cells = []
-        for algo in algos:
-            if algo not in mine or not any(r.env_id == env and r.algo == algo for r in runs):
-                cells.append("–")
-                continue
-            ref = mine[algo]
-            found = re.match(r"the card of the built-in (\w+) teacher", str(ref.get("teacher_how")))
-            whose = (
-                f" ({found.group(1)}'s card)"
-                if found
-                else " (a built-in card)"
-                if from_builtin_card(ref)
-                else " (given)"
-            )
-            cells.append(f"{ref['teacher']:.1f}{whose}")
+        cells = [
+            f"{mine[a]['teacher']:.1f} ({card_of(mine[a])})" if a in mine else "–" for a in algos
+        ]
         lines.append(f"| {env} | {random:.1f} | " + " | ".join(cells) + " |")
     return lines
 

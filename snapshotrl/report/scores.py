@@ -327,12 +327,21 @@ _BUILTIN_HOWS = ("the card of the built-in ", "the built-in teacher's card")
 
 def _builtin_how(env_id: str, algorithm: str | None) -> str:
     algo = builtin_source(env_id, algorithm).split(":")[1].upper()
-    return f"the card of the built-in {algo} teacher: 10 deterministic episodes, seeds 0-9"
+    return f"{_BUILTIN_HOWS[0]}{algo} teacher: 10 deterministic episodes, seeds 0-9"
 
 
 def from_builtin_card(entry: dict[str, Any]) -> bool:
     """Whether a stored teacher's return was read from a built-in card (not given by hand)."""
     return str(entry.get("teacher_how", "")).startswith(_BUILTIN_HOWS)
+
+
+def card_of(entry: dict[str, Any]) -> str:
+    """Whose card a stored teacher's return is: "TD3's card" (as :func:`_builtin_how` wrote
+    it), "a built-in card" (older files), or "given" (by hand)."""
+    how = str(entry.get("teacher_how", ""))
+    if how.startswith(_BUILTIN_HOWS[0]):
+        return f"{how[len(_BUILTIN_HOWS[0]) :].split()[0]}'s card"
+    return "a built-in card" if from_builtin_card(entry) else "given"
 
 
 def _check_number(path: str | Path, what: str, value: Any) -> None:
@@ -404,13 +413,8 @@ def _teacher_of(env_id: str, entry: dict[str, Any], algorithm: str) -> tuple[boo
     was = mine["teacher"] if isinstance(mine, dict) and "teacher" in mine else entry.get("teacher")
     try:
         teacher, how = teacher_return(env_id, algorithm), _builtin_how(env_id, algorithm)
-    except ValueError:
-        if isinstance(mine, dict) and "teacher" in mine:
-            return False, True  # its card is gone: the stored return still holds
-        if was is None:
-            return False, False
-        entry[algorithm] = {"teacher": was, "teacher_how": entry.get("teacher_how", "")}
-        return True, True
+    except ValueError:  # its card is gone: a stored return still holds (see _resolved)
+        return False, was is not None
     if isinstance(mine, dict) and (mine.get("teacher"), mine.get("teacher_how")) == (teacher, how):
         return False, True
     if was is not None and was != teacher:

@@ -385,19 +385,19 @@ def _card_return(name):
 def test_each_algorithms_runs_are_normalised_by_the_teacher_its_students_learn_from(tmp_path):
     # Swimmer-v4's TD3 teacher scores 58, its PPO teacher 303: PPO's runs there measured
     # against the TD3 card would score about 5 times as far from 0, and outweigh PPO's other
-    # envs in its aggregate. Humanoid-v4 has no TD3 teacher: TD3's runs there take the one
-    # `--teacher builtin` gives them (PPO's).
+    # envs in its aggregate. Humanoid-v4 has no SAC teacher: SAC's runs there take the one
+    # `--teacher builtin` gives them (TD3's).
     path = tmp_path / "refs.json"  # random returns given, not measured (that takes a while)
     path.write_text(
         json.dumps({e: {"random": 1.0} for e in ("Swimmer-v4", "Hopper-v4", "Humanoid-v4")})
     )
     pairs = [("Swimmer-v4", "td3"), ("Swimmer-v4", "ppo"), ("Hopper-v4", "sac")]
-    refs = report.references_by_algorithm([*pairs, ("Humanoid-v4", "td3")], path)
+    refs = report.references_by_algorithm([*pairs, ("Humanoid-v4", "sac")], path)
     assert refs["td3"]["Swimmer-v4"]["teacher"] == _card_return("Swimmer-v4-td3")
     assert refs["ppo"]["Swimmer-v4"]["teacher"] == _card_return("Swimmer-v4-ppo")
     assert refs["sac"]["Hopper-v4"]["teacher"] == _card_return("Hopper-v4-sac")
-    assert refs["td3"]["Humanoid-v4"]["teacher"] == _card_return("Humanoid-v4-ppo")
-    assert refs["td3"]["Humanoid-v4"]["teacher_how"].startswith("the card of the built-in PPO")
+    assert refs["sac"]["Humanoid-v4"]["teacher"] == _card_return("Humanoid-v4-td3")
+    assert refs["sac"]["Humanoid-v4"]["teacher_how"].startswith("the card of the built-in TD3")
     assert refs["td3"]["Swimmer-v4"]["random"] == refs["ppo"]["Swimmer-v4"]["random"]
     # One algorithm's and one env's returns given by hand are kept; the rest follow the cards.
     stored = json.loads(path.read_text())

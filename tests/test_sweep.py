@@ -99,9 +99,7 @@ def test_sweep_files_are_toml(tmp_path):
 
 REPO = Path(__file__).resolve().parents[1]
 # sweep file -> envs whose teacher is still to ship
-NO_TEACHER_YET: dict[str, set[str]] = {
-    "more_envs.toml": {"Humanoid-v4"},
-}
+NO_TEACHER_YET: dict[str, set[str]] = {}
 
 
 @pytest.mark.parametrize("name", sorted(p.name for p in (REPO / "sweeps").glob("*.toml")))

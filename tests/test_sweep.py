@@ -98,21 +98,18 @@ def test_sweep_files_are_toml(tmp_path):
 
 
 REPO = Path(__file__).resolve().parents[1]
-# sweep file -> envs whose teacher is still to ship
-NO_TEACHER_YET: dict[str, set[str]] = {}
 
 
 @pytest.mark.parametrize("name", sorted(p.name for p in (REPO / "sweeps").glob("*.toml")))
 def test_every_shipped_sweep_can_start_all_its_runs(name, monkeypatch):
     # The sweep files name teachers and snapshot files by paths from the repository's root; a
-    # renamed or missing file must fail here, not when the sweep reaches that cell.
-    # The envs whose shipped teacher is still missing are the only refusals; when a teacher
-    # ships, its env leaves NO_TEACHER_YET.
+    # renamed or missing file must fail here, not when the sweep reaches that cell. Every
+    # teacher they ask for (`builtin:td3` on all six envs included) has shipped.
     monkeypatch.chdir(REPO)
     cells = grid(load_sweep(Path("sweeps") / name))
     checked: dict = {}
     refused = {c.settings["env_id"] for c in cells if preflight(c, checked)}
-    assert cells and refused == NO_TEACHER_YET.get(name, set())
+    assert cells and not refused
 
 
 def test_grid_tables_make_a_one_at_a_time_sweep_each_run_once(tmp_path):

@@ -149,3 +149,22 @@ def test_phase_split_gives_old_runs_the_record_a_new_run_writes(tmp_path, capsys
     assert capsys.readouterr().out.splitlines()[-1] == "1 runs given their phase split"
     assert tool.main(runs, results) == 0  # once only
     assert capsys.readouterr().out.splitlines()[-1] == "0 runs given their phase split"
+
+
+def test_critic_trace_averages_each_part_of_the_run_and_names_a_missing_tag(tmp_path, capsys):
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(tmp_path))
+    for step in range(0, 100_000, 1000):  # a loss of 1 for the first half of the run, then 100
+        writer.add_scalar("losses/qf_loss", 1.0 if step < 50_000 else 100.0, step)
+    writer.close()
+    trace = _tool("critic_trace")
+    assert (
+        trace.main([str(tmp_path), "--tag", "losses/qf_loss", "losses/nope", "--parts", "2"]) == 0
+    )
+    out = capsys.readouterr().out
+    assert "100 points from 0 to 99,000, min 1, max 100" in out
+    assert out.split("\n")[0].endswith("0k:1 50k:100")  # each half's mean, at its first step
+    assert "losses/nope: not in" in out
+    trace.main([str(tmp_path), "--tag", "losses/qf_loss", "--from", "200000"])
+    assert "nothing logged from step 200,000" in capsys.readouterr().out

@@ -592,6 +592,38 @@ def test_runs_of_the_papers_length_are_set_next_to_it():
     assert "digitised at 948,100 steps" in text and "| s3rl | 0.50 |" in text
 
 
+def test_next_to_the_papers_six_envs_ours_are_also_taken_over_all_six_at_their_common_seeds():
+    # Three envs at 3 seeds and three just begun at 1: the aggregates keep the three, and the
+    # comparison with the paper's six-env aggregate adds all six at their first seed.
+    from snapshotrl.report import markdown
+
+    steps = np.arange(0, 300_001, 5_000)
+    first = {"Hopper-v4": 3, "Walker2d-v4": 3, "HalfCheetah-v4": 3}
+    later = {"Ant-v4": 1, "Swimmer-v4": 1, "Humanoid-v4": 1}
+    curves = {
+        variant: {
+            env: np.stack([np.full(len(steps), level + 0.1 * seed) for seed in range(n)])
+            for env, n in (first | later).items()
+        }
+        for variant, level in (("baseline", 0.4), ("s3rl", 0.6))
+    }
+    for variant in curves:  # the later envs' one seed is lower than the first three's mean
+        for env in later:
+            curves[variant][env] = curves[variant][env] - 0.3
+    scores = report.Scores("td3", steps, curves, {}, {})
+    envs = scores.aggregate_envs("s3rl", "baseline")
+    assert envs == sorted(first)
+    text = "\n".join(markdown._paper_comparison(scores, ["baseline", "s3rl"], envs))
+    assert "| method | ours, 3 envs | ours, 6 envs (1 seed each) | paper, 6 envs |" in text
+    assert "at the first 1 seed of each" in text and "Humanoid-v4" in text
+    # baseline: 3 envs at seeds 0-2 average 0.5; 6 envs at seed 0, (3 x 0.4 + 3 x 0.1) / 6
+    assert "| baseline | 0.50 | 0.25 | 0.45 (TD3) |" in text
+    assert "| s3rl | 0.70 | 0.45 | 0.76 (S3RL+TD3) |" in text
+    # With every env in the aggregate, one column of ours, as before.
+    alone = "\n".join(markdown._paper_comparison(scores, ["s3rl"], sorted(first | later)))
+    assert "| method | ours, 6 envs | paper, 6 envs |" in alone
+
+
 def test_an_env_with_fewer_seeds_so_far_stays_out_of_the_aggregate_not_in_it_at_one_seed():
     # Three envs at 3 seeds, a fourth just begun at 1: the aggregate keeps the three at 3 seeds
     # (9 runs, not 4 envs x 1), and the fourth still gets its own line.

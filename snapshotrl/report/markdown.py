@@ -732,24 +732,46 @@ def _paper_comparison(scores: Scores, variants: Sequence[str], envs: Sequence[st
             f"{int(steps[0]):,} to {int(steps[-1]):,}, and these runs end at {step:,}.",
             "",
         ]
+    # Where the aggregate leaves envs out (fewer seeds so far), a second column takes every env
+    # the variants share, at the seeds they all have: like for like with the paper's six, on
+    # fewer runs, as soon as all six have one.
+    every = scores.envs(*variants)
+    seeds = min(len(scores.curves[v][e]) for v in variants for e in every)
+    wider = sorted(every) != sorted(envs)
     md = [
         "### Next to the paper",
         "",
         f"Mean normalised score at step {step:,}: ours is the final score (the evaluations of the last 10% of the "
-        f"steps) over {', '.join(envs)}; the paper's is its aggregate over six envs "
+        f"steps) over {', '.join(envs)}"
+        + (
+            f" (the aggregates' envs), and over all {len(every)} envs these runs share, "
+            f"{', '.join(every)}, at the first {seeds} seed{'s' if seeds > 1 else ''} of each"
+            if wider
+            else ""
+        )
+        + "; the paper's is its aggregate over six envs "
         f"(Hopper, Walker2d, HalfCheetah, Ant, Swimmer, Humanoid), digitised at {int(steps[at]):,} steps; the paper "
         "does not say how it normalises, so compare the gap more than the levels.",
         "",
-        "| method | ours | paper |",
-        "|---|---|---|",
+        f"| method | ours, {len(envs)} envs | "
+        + (
+            f"ours, {len(every)} envs ({seeds} seed{'s' if seeds > 1 else ''} each) | "
+            if wider
+            else ""
+        )
+        + "paper, 6 envs |",
+        "|---|---|" + ("---|" if wider else "") + "---|",
     ]
     for variant in variants:
-        ours = float(np.mean(scores.matrix(variant, envs, final=True)))
+        ours = [float(np.mean(scores.matrix(variant, envs, final=True)))]
+        if wider:
+            ours.append(float(np.mean(scores.matrix(variant, every, final=True))))
         label = names.get(variant)
         theirs = (
             reference[scores.algo]["Mean"].get(label, [None] * len(steps))[at] if label else None
         )
         md.append(
-            f"| {variant} | {ours:.2f} | {'–' if theirs is None else f'{theirs:.2f} ({label})'} |"
+            f"| {variant} | {' | '.join(f'{x:.2f}' for x in ours)} | "
+            f"{'–' if theirs is None else f'{theirs:.2f} ({label})'} |"
         )
     return md + [""]

@@ -615,7 +615,7 @@ def test_next_to_the_papers_six_envs_ours_are_also_taken_over_all_six_at_their_c
     assert envs == sorted(first)
     text = "\n".join(markdown._paper_comparison(scores, ["baseline", "s3rl"], envs))
     assert "| method | ours, 3 envs | ours, 6 envs (1 seed each) | paper, 6 envs |" in text
-    assert "at the first 1 seed of each" in text and "Humanoid-v4" in text
+    assert "at the first seed of each" in text and "Humanoid-v4" in text
     # baseline: 3 envs at seeds 0-2 average 0.5; 6 envs at seed 0, (3 x 0.4 + 3 x 0.1) / 6
     assert "| baseline | 0.50 | 0.25 | 0.45 (TD3) |" in text
     assert "| s3rl | 0.70 | 0.45 | 0.76 (S3RL+TD3) |" in text

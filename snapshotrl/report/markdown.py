@@ -745,7 +745,7 @@ def _paper_comparison(scores: Scores, variants: Sequence[str], envs: Sequence[st
         f"steps) over {', '.join(envs)}"
         + (
             f" (the aggregates' envs), and over all {len(every)} envs these runs share, "
-            f"{', '.join(every)}, at the first {seeds} seed{'s' if seeds > 1 else ''} of each"
+            f"{', '.join(every)}, at the first {f'{seeds} seeds' if seeds > 1 else 'seed'} of each"
             if wider
             else ""
         )

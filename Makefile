@@ -6,7 +6,9 @@
 # in order: a wheel already on this machine's pip find-links (no download), the CPU build from
 # PyTorch's own index when there is no NVIDIA GPU on Linux, or else the default build from pip's
 # configured index. torch alone, without its dependencies: the next step brings those from pip's
-# configured index, with everything else.
+# configured index, with everything else. pip compiles what it installs to bytecode on one core;
+# we have it skip that and compile the venv on every core after (the same bytecode, sooner;
+# a file written for another Python fails to compile there, as pip lets it).
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -24,11 +26,12 @@ $(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 10) else "snapshotrl needs Python >= 3.10, found " + sys.version.split()[0])'
 	$(PYTHON) -m venv $(VENV)
 	@$(BIN)/python -c "import torch" 2>/dev/null \
-	  || $(PIP) install --quiet --no-index --no-deps "torch==$(TORCH)" 2>/dev/null \
+	  || $(PIP) install --quiet --no-compile --no-index --no-deps "torch==$(TORCH)" 2>/dev/null \
 	  || { [ "$$(uname -s)" = Linux ] && ! command -v nvidia-smi >/dev/null 2>&1 \
-	       && $(PIP) install --quiet --no-deps "torch==$(TORCH)" --index-url https://download.pytorch.org/whl/cpu; } \
+	       && $(PIP) install --quiet --no-compile --no-deps "torch==$(TORCH)" --index-url https://download.pytorch.org/whl/cpu; } \
 	  || true  # otherwise the next line takes PyPI's build
-	$(PIP) install --quiet -c constraints.txt -e ".[test]"
+	$(PIP) install --quiet --no-compile -c constraints.txt -e ".[test]"
+	@$(BIN)/python -m compileall -qq -j 0 $(VENV)/lib >/dev/null 2>&1 || true
 	@touch $(STAMP)
 
 demo: $(STAMP)

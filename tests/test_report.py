@@ -590,6 +590,7 @@ def test_runs_of_the_papers_length_are_set_next_to_it():
     )
     text = "\n".join(report._paper_comparison(scores, ["s3rl"], ["Hopper-v4"]))
     assert "digitised at 948,100 steps" in text and "| s3rl | 0.50 |" in text
+    assert "| method | ours, 1 env | paper, 6 envs |" in text
 
 
 def test_next_to_the_papers_six_envs_ours_are_also_taken_over_all_six_at_their_common_seeds():

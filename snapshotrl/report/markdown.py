@@ -753,7 +753,7 @@ def _paper_comparison(scores: Scores, variants: Sequence[str], envs: Sequence[st
         f"(Hopper, Walker2d, HalfCheetah, Ant, Swimmer, Humanoid), digitised at {int(steps[at]):,} steps; the paper "
         "does not say how it normalises, so compare the gap more than the levels.",
         "",
-        f"| method | ours, {len(envs)} envs | "
+        f"| method | ours, {len(envs)} env{'s' if len(envs) > 1 else ''} | "
         + (
             f"ours, {len(every)} envs ({seeds} seed{'s' if seeds > 1 else ''} each) | "
             if wider

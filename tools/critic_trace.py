@@ -41,8 +41,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{tag}: nothing logged from step {args.start:,}")
             continue
         values = [p.value for p in points]
-        size = max(1, len(points) // args.parts)
-        parts = [points[i : i + size] for i in range(0, len(points) - size + 1, size)]
+        n, k = len(points), min(args.parts, len(points))  # every point in a part, none left over
+        parts = [points[n * i // k : n * (i + 1) // k] for i in range(k)]
         means = " ".join(
             f"{part[0].step // 1000}k:{sum(p.value for p in part) / len(part):.0f}"
             for part in parts

@@ -6,17 +6,21 @@
 # in order: a wheel already on this machine's pip find-links (no download), the CPU build from
 # PyTorch's own index when there is no NVIDIA GPU on Linux, or else the default build from pip's
 # configured index. torch alone, without its dependencies: the next step brings those from pip's
-# configured index, with everything else. pip compiles what it installs to bytecode on one core;
-# we have it skip that and compile the venv on every core after (the same bytecode, sooner;
-# a file written for another Python fails to compile there, as pip lets it).
+# configured index, with everything else. pip would compile all it installs to bytecode, on one
+# core (~75 s of CPU, mostly for modules nothing here imports): we have it skip that, and let
+# Python write the bytecode of each module as it is first imported (~15 s for all the tests use),
+# even where the environment says not to (PYTHONDONTWRITEBYTECODE, as in some CI images; without
+# bytecode every process would compile its imports again, ~10 s each).
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TORCH := $(shell sed -n 's/^torch==//p' constraints.txt)
 PIP := $(BIN)/python -m pip --disable-pip-version-check
+unexport PYTHONDONTWRITEBYTECODE
 
-# The tests run on every core (pytest-xdist): `make test TEST_WORKERS=0` runs them in this one
+# The tests run on every core (pytest-xdist; a worker out of tests takes half of another's, as
+# their lengths vary from 0.01 s to 30 s): `make test TEST_WORKERS=0` runs them in this one
 # process instead, e.g. beside training runs that hold the other cores.
 TEST_WORKERS ?= auto
 
@@ -31,7 +35,6 @@ $(STAMP): pyproject.toml constraints.txt
 	       && $(PIP) install --quiet --no-compile --no-deps "torch==$(TORCH)" --index-url https://download.pytorch.org/whl/cpu; } \
 	  || true  # otherwise the next line takes PyPI's build
 	$(PIP) install --quiet --no-compile -c constraints.txt -e ".[test]"
-	@$(BIN)/python -m compileall -qq -j 0 $(VENV)/lib >/dev/null 2>&1 || true
 	@touch $(STAMP)
 
 demo: $(STAMP)
@@ -40,10 +43,10 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal
 
 test-all: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) -m ""
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal -m ""
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/snapshot_cost.py

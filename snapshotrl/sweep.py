@@ -649,6 +649,23 @@ def local_cores(cpus: int | None) -> int:
     return cpus or os.cpu_count() or 1
 
 
+def start_ray(address: str | None = None, cpus: int | None = None) -> None:
+    """Start Ray as a sweep runs on it: a local Ray with ``cpus`` cores (all by default), or a
+    connection to the cluster at ``address``. :func:`run_sweep` starts it, and shuts it down
+    after, unless Ray is running already; then its runs go on that Ray, which stays up."""
+    import ray
+
+    # Ray starts its workers at niceness 15: next to any other busy process (a training run
+    # outside the sweep, a test suite) its runs then get almost no CPU. Runs are the whole
+    # point of a sweep, so run them at the normal priority. (A cluster started elsewhere
+    # keeps its own setting.)
+    os.environ.setdefault("RAY_worker_niceness", "0")
+    if address and cpus:
+        raise ValueError("--cpus is for a local Ray; a cluster (--address) has its own cores")
+    init = {"address": address} if address else {"num_cpus": local_cores(cpus)}
+    ray.init(**init, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+
+
 def parse_until(text: str, now: float | None = None) -> float:
     """The time ``--until`` names, in seconds since the epoch: ``+3h``, ``+90m`` or ``+2h30m``
     from now; ``HH:MM``, the next time the clock shows it; or a local date and time in ISO
@@ -933,7 +950,9 @@ def run_sweep(
     """Run the cells that are not finished on Ray, one core each; skip the finished ones.
 
     ``address``: an existing Ray cluster (``"auto"``, ``"ray://host:10001"``); ``None`` starts a
-    local Ray with ``cpus`` cores (default: all). Each outcome is appended to
+    local Ray with ``cpus`` cores (default: all), shut down when the sweep ends. Where Ray is
+    running in this process already (``ray.init`` or :func:`start_ray`), the runs go on it and it
+    stays up: several sweeps from Python then start Ray once. Each outcome is appended to
     ``out/sweep_log.jsonl`` as it comes in, so a crash of the sweep itself loses nothing.
 
     ``until`` (seconds since the epoch, :func:`parse_until`): a time to be done by, as a job
@@ -1007,15 +1026,7 @@ def run_sweep(
 
     started_here = not ray.is_initialized()
     if started_here:
-        # Ray starts its workers at niceness 15: next to any other busy process (a training run
-        # outside the sweep, a test suite) its runs then get almost no CPU. Runs are the whole
-        # point of a sweep, so run them at the normal priority. (A cluster started elsewhere
-        # keeps its own setting.)
-        os.environ.setdefault("RAY_worker_niceness", "0")
-        if address and cpus:
-            raise ValueError("--cpus is for a local Ray; a cluster (--address) has its own cores")
-        init = {"address": address} if address else {"num_cpus": local_cores(cpus)}
-        ray.init(**init, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+        start_ray(address, cpus)
     remote = ray.remote(num_cpus=1, max_retries=0)(run_cell)
     # Without --until every run is handed to Ray at once, which queues them; with it, one per
     # free core, so that each is checked against the time left when it would really start.

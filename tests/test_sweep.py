@@ -19,6 +19,7 @@ from snapshotrl.sweep import (
     preflight,
     run_cell,
     run_sweep,
+    start_ray,
     status,
     variant_tag,
 )
@@ -170,10 +171,20 @@ def rows(path):
         return list(csv.DictReader(f))
 
 
+@pytest.fixture
+def one_ray():
+    """A local Ray for the whole test, started as a sweep starts it: every sweep in the test
+    goes on it, as on a Ray a user started, and it stays up between them (starting Ray and its
+    workers' imports would otherwise be most of the test's time)."""
+    ray = pytest.importorskip("ray")
+    start_ray(cpus=2)
+    yield
+    ray.shutdown()
+
+
 def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(
-    tmp_path, monkeypatch, capsys
+    tmp_path, monkeypatch, capsys, one_ray
 ):
-    pytest.importorskip("ray")
     from snapshotrl.algos import evaluation
 
     out = tmp_path / "runs"
@@ -229,6 +240,9 @@ def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(
 
     # ... is resumed by the sweep, the new run is started, and the failing one is reported.
     result = run_sweep(cells, out, cpus=2, progress=False)
+    import ray
+
+    assert ray.is_initialized()  # the sweep went on the Ray that was running, and left it up
     assert sorted(result.done) == sorted(c.name for c in cells[:2])
     assert (
         list(result.failed) == [cells[2].name]
@@ -691,6 +705,7 @@ class FakeRay:
         self.clock, self.started, self.ends, self.cluster_cpus = clock, [], {}, cluster_cpus
         self.seconds = 500.0  # how long each run takes
         self.until = {}  # the deadline each run was handed
+        self.shut_down = False
 
     def is_initialized(self):
         return False
@@ -699,7 +714,7 @@ class FakeRay:
         self.kwargs = kwargs
 
     def shutdown(self):
-        pass
+        self.shut_down = True
 
     def cluster_resources(self):
         return {"CPU": self.cluster_cpus}
@@ -841,6 +856,7 @@ def test_without_until_every_run_is_handed_to_ray_at_once(tmp_path, monkeypatch)
     result = sweep.run_sweep(cells, tmp_path, cpus=2, progress=False)
     assert [t for _, t in fake.started] == [1_000_000.0] * 5  # Ray queues them on its cores
     assert len(result.done) == 5 and not result.later and fake.kwargs["num_cpus"] == 2
+    assert fake.shut_down  # the Ray it started; one that was running already stays up
 
 
 def test_until_on_a_cluster_starts_one_run_per_cluster_core(tmp_path, monkeypatch):

@@ -49,12 +49,9 @@ def rows(path):
 @pytest.mark.parametrize("method", snapshotrl.METHODS)
 def test_every_method_runs_and_writes_its_files(tmp_path, teacher_data, method):
     sources = {"teacher": "builtin"} if method == "jsrl" else {"snapshots": str(teacher_data)}
-    run_dir = run(
-        "td3",
-        {"env_id": "Hopper-v4", "method": method, "truncate": 20, **TINY},
-        out=str(tmp_path),
-        **sources,
-    )
+    # What differs between methods is how episodes start, not the update: a few updates will do.
+    settings = {"env_id": "Hopper-v4", "method": method, "truncate": 20, **TINY}
+    run_dir = run("td3", {**settings, "learning_starts": 800}, out=str(tmp_path), **sources)
     assert run_dir.name == f"Hopper-v4__td3__{method}__seed1"
     for name in ("config.json", "versions.json", "evaluations.csv", "checkpoint.pt", "model.pt"):
         assert (run_dir / name).exists(), name

@@ -7,10 +7,10 @@
 # PyTorch's own index when there is no NVIDIA GPU on Linux, or else the default build from pip's
 # configured index. torch alone, without its dependencies: the next step brings those from pip's
 # configured index, with everything else. pip would compile all it installs to bytecode, on one
-# core (~75 s of CPU, mostly for modules nothing here imports): we have it skip that, and let
-# Python write the bytecode of each module as it is first imported (~15 s for all the tests use),
-# even where the environment says not to (PYTHONDONTWRITEBYTECODE, as in some CI images; without
-# bytecode every process would compile its imports again, ~10 s each).
+# core (~75 s of CPU for ~18,800 files, most of which nothing here imports): we have it skip that,
+# and let Python write the bytecode of each module as it is first imported (~20 s for the ~4,700
+# the tests import), even where the environment says not to (PYTHONDONTWRITEBYTECODE, as in some
+# CI images; without bytecode every process would compile its imports again, ~10 s each).
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin

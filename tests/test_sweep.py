@@ -178,7 +178,7 @@ def one_ray():
     workers' imports would otherwise be most of the test's time)."""
     ray = pytest.importorskip("ray")
     start_ray(cpus=2)
-    yield
+    yield ray
     ray.shutdown()
 
 
@@ -240,9 +240,7 @@ def test_a_tiny_sweep_on_ray_finishes_resumes_and_reports_a_failing_run(
 
     # ... is resumed by the sweep, the new run is started, and the failing one is reported.
     result = run_sweep(cells, out, cpus=2, progress=False)
-    import ray
-
-    assert ray.is_initialized()  # the sweep went on the Ray that was running, and left it up
+    assert one_ray.is_initialized()  # the sweep went on the Ray that was running, and left it up
     assert sorted(result.done) == sorted(c.name for c in cells[:2])
     assert (
         list(result.failed) == [cells[2].name]

@@ -50,8 +50,14 @@ def rows(path):
 def test_every_method_runs_and_writes_its_files(tmp_path, teacher_data, method):
     sources = {"teacher": "builtin"} if method == "jsrl" else {"snapshots": str(teacher_data)}
     # What differs between methods is how episodes start, not the update: a few updates will do.
-    settings = {"env_id": "Hopper-v4", "method": method, "truncate": 20, **TINY}
-    run_dir = run("td3", {**settings, "learning_starts": 800}, out=str(tmp_path), **sources)
+    settings = {
+        "env_id": "Hopper-v4",
+        "method": method,
+        "truncate": 20,
+        **TINY,
+        "learning_starts": 800,
+    }
+    run_dir = run("td3", settings, out=str(tmp_path), **sources)
     assert run_dir.name == f"Hopper-v4__td3__{method}__seed1"
     for name in ("config.json", "versions.json", "evaluations.csv", "checkpoint.pt", "model.pt"):
         assert (run_dir / name).exists(), name

@@ -197,6 +197,12 @@ def _parser() -> argparse.ArgumentParser:
         help="what the steps count: the student's (default), or all env steps, the teacher's "
         "too (JSRL's roll-ins, the snapshot methods' collection episodes)",
     )
+    report.add_argument(
+        "--env", nargs="+", metavar="ENV", help="only the runs on these env ids (default: all)"
+    )
+    report.add_argument(
+        "--algo", nargs="+", choices=ALGORITHMS, help="only the runs of these algorithms"
+    )
 
     teacher = commands.add_parser("teacher", help="train and save teachers")
     teacher_commands = teacher.add_subparsers(dest="teacher_command", metavar="COMMAND")
@@ -526,6 +532,11 @@ def _report(args: argparse.Namespace) -> None:
             if value != default
         )
         + (" --no-paper" if args.no_paper else "")
+        + "".join(
+            f" {flag} {' '.join(v)}"
+            for flag, v in (("--env", args.env), ("--algo", args.algo))
+            if v
+        )
     )
     path = write_report(
         args.runs,
@@ -536,6 +547,8 @@ def _report(args: argparse.Namespace) -> None:
         references_path=args.references,
         command=command,
         x=args.x,
+        envs=args.env,
+        algos=args.algo,
     )
     print(f"{path}: written, with its figures in {path.parent}")
 

@@ -340,6 +340,30 @@ def test_a_report_from_fixture_runs_has_every_table_and_figure(fixture_runs, tmp
     assert 1.6 < point < 2.4 and low <= point <= high
 
 
+def test_a_report_can_take_some_envs_or_algorithms_only(fixture_runs, tmp_path, capsys):
+    # Say the three envs that have 5 seeds, where the whole report's aggregate takes six at 3.
+    refs = tmp_path / "refs.json"
+    refs.write_text(json.dumps(REFERENCES))
+    out = tmp_path / "walker"
+    args = ["report", str(fixture_runs), "--references", str(refs), "--reps", "50", "--no-paper"]
+    assert main([*args, "--out", str(out), "--env", "Walker2d-v4", "--algo", "td3"]) == 0
+    text = (out / "report.md").read_text()
+    # Walker2d's 3 + 3 runs, its 2 of a variant and the killed one; the command says which envs.
+    assert re.search(r"from 9 runs in `[^`]+` with `[^`]* --env Walker2d-v4 --algo td3`", text)
+    assert "Hopper-v4" not in text
+    assert "| s3rl | Walker2d-v4 | 3 |" in text
+    for flag, error in (
+        (
+            "--env Ant-v4",
+            "no runs of env Ant-v4 here; the envs of these runs: Hopper-v4, Walker2d-v4",
+        ),
+        ("--algo sac", "no runs of algorithm sac here; the algorithms of these runs: td3"),
+    ):
+        assert main([*args, "--out", str(tmp_path / "r"), *flag.split()]) == 2
+        assert error in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()  # refused before anything is written
+
+
 def test_reference_scores_are_measured_once_and_stored(tmp_path):
     path = tmp_path / "refs.json"
     first = report.reference_scores(["Hopper-v4"], path)

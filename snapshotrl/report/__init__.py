@@ -122,8 +122,12 @@ def write_report(
     references_path: str | Path | None = None,
     command: str = "",
     x: str = "student-steps",
+    envs: Sequence[str] | None = None,
+    algos: Sequence[str] | None = None,
 ) -> Path:
-    """Read the runs under ``roots``, write ``out/report.md`` and its figures; returns its path."""
+    """Read the runs under ``roots``, write ``out/report.md`` and its figures; returns its path.
+    ``envs`` / ``algos``: only the runs on these env ids / of these algorithms (all by default),
+    say the three envs that have 5 seeds where the aggregate takes six at 3."""
     try:
         import matplotlib  # noqa: F401
         import rliable  # noqa: F401
@@ -137,6 +141,8 @@ def write_report(
         raise ValueError(
             f"no runs (config.json + evaluations.csv) under {', '.join(map(str, roots))}"
         )
+    runs = _only(runs, "env_id", envs, "env")
+    runs = _only(runs, "algo", algos, "algorithm")
     variants = sorted({r.variant for r in runs})
     if (
         baseline != "baseline" and baseline not in variants
@@ -185,3 +191,17 @@ def write_report(
     (out / "report.md").write_text("\n".join(md))
     (out / "headline.json").write_text(json.dumps(headline, indent=2) + "\n")
     return out / "report.md"
+
+
+def _only(runs: list[Run], field: str, wanted: Sequence[str] | None, what: str) -> list[Run]:
+    """The runs whose ``field`` is one of ``wanted`` (all where it is None); a name no run has
+    is an error that lists the ones there are."""
+    if wanted is None:
+        return runs
+    there = sorted({getattr(r, field) for r in runs})
+    if missing := [w for w in wanted if w not in there]:
+        raise ValueError(
+            f"no runs of {what} {', '.join(missing)} here; the {what}s of these runs: "
+            + ", ".join(there)
+        )
+    return [r for r in runs if getattr(r, field) in wanted]

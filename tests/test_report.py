@@ -341,7 +341,7 @@ def test_a_report_from_fixture_runs_has_every_table_and_figure(fixture_runs, tmp
 
 
 def test_a_report_can_take_some_envs_or_algorithms_only(fixture_runs, tmp_path, capsys):
-    # Say the three envs that have 5 seeds, where the whole report's aggregate takes six at 3.
+    # Say the envs with 5 seeds, where the whole report's aggregate takes more envs at fewer seeds.
     refs = tmp_path / "refs.json"
     refs.write_text(json.dumps(REFERENCES))
     out = tmp_path / "walker"

@@ -127,7 +127,7 @@ def write_report(
 ) -> Path:
     """Read the runs under ``roots``, write ``out/report.md`` and its figures; returns its path.
     ``envs`` / ``algos``: only the runs on these env ids / of these algorithms (all by default),
-    say the three envs that have 5 seeds where the aggregate takes six at 3."""
+    say the envs that have more seeds than the others, which the aggregate cuts to their seeds."""
     try:
         import matplotlib  # noqa: F401
         import rliable  # noqa: F401

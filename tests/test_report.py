@@ -745,6 +745,41 @@ def test_the_teacher_figure_has_the_built_in_teachers_point_and_the_baselines_le
     assert drawn["levels"] == {"baseline (Hopper-v4), n=3": pytest.approx(0.2)}
 
 
+def test_the_k_figure_draws_each_env_apart_from_the_default_cells_runs_on_it(tmp_path, monkeypatch):
+    """The default cell (K = 6) is a point of the K sweep with its runs on the sweep's env only:
+    s3rl's runs on the other envs it ran on (here Walker2d, far lower) stay out of the point."""
+    from snapshotrl.report import figures
+
+    for seed in (1, 2, 3):
+        write_run(tmp_path, "Hopper-v4", "baseline", seed, np.full(len(STEPS), 0.3))
+        write_run(tmp_path, "Hopper-v4", "s3rl", seed, np.full(len(STEPS), 0.8))
+        write_run(tmp_path, "Walker2d-v4", "s3rl", seed, np.full(len(STEPS), 0.1))
+        write_run(
+            tmp_path,
+            "Hopper-v4",
+            "s3rl",
+            seed,
+            np.full(len(STEPS), 0.5),
+            tag="K2",
+            config={"clusters": 2},
+        )
+    drawn = {}
+    monkeypatch.setattr(
+        figures,
+        "plot_parameter",
+        lambda points, label, *a, levels=None: drawn.setdefault(label, (points, levels)),
+    )
+    scores = report.build_scores(report.find_runs([tmp_path]), REFERENCES, "td3")
+    figures._parameter_figures(scores, REFERENCES, tmp_path, "baseline")
+    points, levels = drawn["K (value clusters)"]
+    assert sorted((x, round(y, 6), line, n) for x, y, _, _, line, n in points) == [
+        (2.0, 0.5, "s3rl (Hopper-v4)", 3),
+        (6.0, 0.8, "s3rl (Hopper-v4)", 3),
+    ]
+    assert levels == {"baseline (Hopper-v4), n=3": pytest.approx(0.3)}
+    assert "T (truncation length)" not in drawn  # no T variant: no T figure
+
+
 def test_every_curve_of_the_learning_curves_is_named_in_a_legend(tmp_path, monkeypatch):
     # jsrl ran on one env only, and not the one that sorts first: a legend on the first panel
     # alone left it unnamed (the reproduction's jsrl on Hopper, after HalfCheetah).

@@ -381,21 +381,26 @@ def _varied(points: list[Point]) -> list[Point]:
     return [p for p in points if len(xs[p[4]]) > 1]
 
 
-def _sweep_points(scores: Scores, key: str) -> list[Point]:
-    """Final score against the setting ``key``: one line per method of the ablation, a point per
-    variant of it that nothing but ``key`` tells from the method's defaults."""
-    points = []
+def _sweep_points(scores: Scores, key: str) -> tuple[list[Point], set[str]]:
+    """Final score against the setting ``key``: a line per method of the ablation and env, a
+    point per variant of it that nothing but ``key`` tells from the method's defaults (the
+    defaults' own point is their runs on that env, not pooled over every env they ran on), and
+    the envs of the lines."""
+    points, env_of = [], {}
     for method in ABLATION:
         for name, envs in scores.curves.items():
             variant = scores.variants[name]
             if variant.method != method or not variant.varies_only(key):
                 continue
-            runs = [r for rs in scores.runs[name].values() for r in rs]
-            finals = np.array([final_score(scores.steps, c) for env in envs for c in envs[env]])
-            mean, low, high = mean_ci(finals[:, None])
-            x = float(runs[0].config[key])
-            points.append((x, float(mean[0]), float(low[0]), float(high[0]), method, len(finals)))
-    return _varied(points)
+            for env, curves in envs.items():
+                finals = np.array([final_score(scores.steps, c) for c in curves])
+                mean, low, high = mean_ci(finals[:, None])
+                x = float(scores.runs[name][env][0].config[key])
+                line = f"{method} ({env})"
+                env_of[line] = env
+                points.append((x, float(mean[0]), float(low[0]), float(high[0]), line, len(finals)))
+    points = _varied(points)
+    return points, {env_of[p[4]] for p in points}
 
 
 def _teacher_points(scores: Scores, references: dict[str, Any]) -> tuple[list[Point], set[str]]:
@@ -443,11 +448,15 @@ def _parameter_figures(
         ("clusters", "K", "K (value clusters)"),
         ("truncate", "T", "T (truncation length)"),
     ):
-        points = _sweep_points(scores, key)
+        points, envs = _sweep_points(scores, key)
         if points:
             name = f"{scores.algo}_sweep_{prefix}.png"
             plot_parameter(
-                points, label, f"{scores.algo.upper()}: final score against {prefix}", out / name
+                points,
+                label,
+                f"{scores.algo.upper()}: final score against {prefix}",
+                out / name,
+                levels=_baseline_levels(scores, baseline, envs),
             )
             figures.append((name, f"Final score against {label}"))
     points, envs = _teacher_points(scores, references)

@@ -747,12 +747,14 @@ def test_the_teacher_figure_has_the_built_in_teachers_point_and_the_baselines_le
 
 def test_the_k_figure_draws_each_env_apart_from_the_default_cells_runs_on_it(tmp_path, monkeypatch):
     """The default cell (K = 6) is a point of the K sweep with its runs on the sweep's env only:
-    s3rl's runs on the other envs it ran on (here Walker2d, far lower) stay out of the point."""
+    s3rl's runs on the other envs it ran on (here Walker2d, far lower) stay out of the point.
+    Its bars are the per-env table's t intervals over seeds, not a bootstrap's (too narrow at
+    3 seeds)."""
     from snapshotrl.report import figures
 
-    for seed in (1, 2, 3):
+    for seed, final in zip((1, 2, 3), (0.7, 0.8, 0.9)):
         write_run(tmp_path, "Hopper-v4", "baseline", seed, np.full(len(STEPS), 0.3))
-        write_run(tmp_path, "Hopper-v4", "s3rl", seed, np.full(len(STEPS), 0.8))
+        write_run(tmp_path, "Hopper-v4", "s3rl", seed, np.full(len(STEPS), final))
         write_run(tmp_path, "Walker2d-v4", "s3rl", seed, np.full(len(STEPS), 0.1))
         write_run(
             tmp_path,
@@ -776,6 +778,9 @@ def test_the_k_figure_draws_each_env_apart_from_the_default_cells_runs_on_it(tmp
         (2.0, 0.5, "s3rl (Hopper-v4)", 3),
         (6.0, 0.8, "s3rl (Hopper-v4)", 3),
     ]
+    (low, high), *_ = [(lo, hi) for x, _, lo, hi, *_ in points if x == 6.0]
+    assert (low, high) == pytest.approx(report.t_interval(np.array([0.7, 0.8, 0.9]))[1:])
+    assert low < 0.6 and high > 1.0  # 4.30 standard errors either side at 2 degrees of freedom
     assert levels == {"baseline (Hopper-v4), n=3": pytest.approx(0.3)}
     assert "T (truncation length)" not in drawn  # no T variant: no T figure
 

@@ -17,9 +17,9 @@ import numpy as np
 from ..runs import RunDir
 from ..wrappers import ABLATION
 from .scores import HEADLINE, MIXED, MIXED_AGAINST, Scores, Variant, normalise
-from .stats import SMOOTH, final_score, interval_estimates, mean_ci, smooth
+from .stats import SMOOTH, final_score, interval_estimates, mean_ci, smooth, t_interval
 
-Point = tuple[float, float, float, float, str, int]  # x, final (mean, 95% CI), line, runs
+Point = tuple[float, float, float, float, str, int]  # x, final (mean, 95% t interval), line, runs
 
 # Names of the paper's aggregate curves (paper_aggregate_curves.json) for ours.
 PAPER_NAMES = {
@@ -243,7 +243,7 @@ def plot_parameter(
     for (label, level), style in zip(sorted((levels or {}).items()), ("--", ":", "-.") * 9):
         ax.axhline(level, linestyle=style, linewidth=1, color="0.35", label=label)
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("final normalised score (mean, 95% CI)")
+    ax.set_ylabel("final normalised score\n(mean, 95% t interval over seeds)")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
@@ -393,12 +393,11 @@ def _sweep_points(scores: Scores, key: str) -> tuple[list[Point], set[str]]:
             if variant.method != method or not variant.varies_only(key):
                 continue
             for env, curves in envs.items():
-                finals = np.array([final_score(scores.steps, c) for c in curves])
-                mean, low, high = mean_ci(finals[:, None])
+                finals = [final_score(scores.steps, c) for c in curves]
                 x = float(scores.runs[name][env][0].config[key])
                 line = f"{method} ({env})"
                 env_of[line] = env
-                points.append((x, float(mean[0]), float(low[0]), float(high[0]), line, len(finals)))
+                points.append((x, *t_interval(np.array(finals)), line, len(finals)))
     points = _varied(points)
     return points, {env_of[p[4]] for p in points}
 
@@ -420,12 +419,11 @@ def _teacher_points(scores: Scores, references: dict[str, Any]) -> tuple[list[Po
             if not known:
                 continue
             ref = references[env]
-            finals = np.array([final_score(scores.steps, c) for c in curves])
-            mean, low, high = mean_ci(finals[:, None])
+            finals = [final_score(scores.steps, c) for c in curves]
             x = float(normalise(np.array([np.mean(known)]), ref["random"], ref["teacher"])[0])
             line = f"{variant.method} ({env})"
             env_of[line] = env
-            points.append((x, float(mean[0]), float(low[0]), float(high[0]), line, len(finals)))
+            points.append((x, *t_interval(np.array(finals)), line, len(finals)))
     points = _varied(points)
     return points, {env_of[p[4]] for p in points}
 

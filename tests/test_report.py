@@ -292,10 +292,20 @@ def test_a_report_from_fixture_runs_has_every_table_and_figure(fixture_runs, tmp
         "### What the numbers show, env by env",
         "### At the end of the snapshot phase",
         "### Next to the paper",
+        "### Final score against K, T and the teacher",
         "### Figures",
     ):
         assert heading in text, heading
     assert "(return − random) / (teacher − random)" in text
+    # K: 0.6, 0.8 and 0.9 at K = 2, 6 and 10, 3 runs each: it rises. T: 1 run at 50 and 200
+    # beside the default's 3, too few to tell. The teachers: 1 run each beside the built-in's 3.
+    (k_row,) = [line for line in text.splitlines() if line.startswith("| K | s3rl (Hopper-v4)")]
+    assert "2: 0.60 [0.60, 0.60], n = 3; 6: 0.8" in k_row and "**rises**" in k_row, k_row
+    (t_row,) = [line for line in text.splitlines() if line.startswith("| T | s3rl (Hopper-v4)")]
+    assert "50: 0.70 (1 seed: no interval), n = 1" in t_row and "too few seeds to tell" in t_row
+    (teacher_row,) = [line for line in text.splitlines() if line.startswith("| teacher |")]
+    assert teacher_row.startswith("| teacher | s3rl (Hopper-v4) | 0.34: 0.34 (1 seed"), teacher_row
+    assert teacher_row.endswith("| 5 | too few seeds to tell (fewer than 2 values with 3 runs) |")
     assert "`Walker2d-v4__td3__s3rl__seed4` (45,000 of 200,000 steps)" in text
     # How long runs took (the fixture's clock: 100 steps a second): Walker2d's 6 runs and 2
     # variant runs, not the killed one
@@ -783,6 +793,21 @@ def test_the_k_figure_draws_each_env_apart_from_the_default_cells_runs_on_it(tmp
     assert low < 0.6 and high > 1.0  # 4.30 standard errors either side at 2 degrees of freedom
     assert levels == {"baseline (Hopper-v4), n=3": pytest.approx(0.3)}
     assert "T (truncation length)" not in drawn  # no T variant: no T figure
+
+
+def test_a_sweeps_slope_is_the_least_squares_one_per_doubling_with_its_t_interval():
+    """By hand: on log2 x = 1, 2, 3 the finals 1, 2, 4 have the slope 1.5, residuals 1/6, -1/3,
+    1/6, s^2 = (1/6) / 1, se = sqrt(s^2 / 2), and t(0.975, 1 degree of freedom) = 12.706."""
+    from snapshotrl.report.parameters import Cell, Line, trend
+
+    line = Line("s3rl", "Hopper-v4", [Cell(x, np.array([y])) for x, y in ((2, 1), (4, 2), (8, 4))])
+    found = trend(line, log2=True)
+    half = 12.7062 * math.sqrt((1 / 6) / 2)
+    assert (found.slope, found.low, found.high, found.runs) == pytest.approx(
+        (1.5, 1.5 - half, 1.5 + half, 3), abs=1e-3
+    )
+    assert trend(line, log2=False).slope == pytest.approx(0.5)  # on x itself: y = x / 2
+    assert trend(Line("s3rl", "Hopper-v4", line.cells[:2]), log2=True) is None  # 2 runs
 
 
 def test_every_curve_of_the_learning_curves_is_named_in_a_legend(tmp_path, monkeypatch):

@@ -182,7 +182,9 @@ def write_report(
         figures = draw_figures(
             scores, references[algo], out, baseline=baseline, reps=reps, paper=paper
         )
-        section, numbers = algo_section(scores, figures, baseline=baseline, reps=reps, paper=paper)
+        section, numbers = algo_section(
+            scores, figures, baseline=baseline, reps=reps, paper=paper, references=references[algo]
+        )
         md += section
         headline.update(numbers)
     times = _run_times_section(runs)

@@ -6,7 +6,6 @@ matplotlib is imported by the functions that draw, so that reading runs does not
 from __future__ import annotations
 
 import json
-from collections import defaultdict
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
@@ -16,8 +15,9 @@ import numpy as np
 
 from ..runs import RunDir
 from ..wrappers import ABLATION
-from .scores import HEADLINE, MIXED, MIXED_AGAINST, Scores, Variant, normalise
-from .stats import SMOOTH, final_score, interval_estimates, mean_ci, smooth, t_interval
+from .parameters import SETTINGS, Line, setting_lines, teacher_lines
+from .scores import HEADLINE, MIXED, MIXED_AGAINST, Scores, Variant
+from .stats import SMOOTH, interval_estimates, mean_ci, smooth, t_interval
 
 Point = tuple[float, float, float, float, str, int]  # x, final (mean, 95% t interval), line, runs
 
@@ -373,59 +373,13 @@ def _mixed_figures(
     ]
 
 
-def _varied(points: list[Point]) -> list[Point]:
-    """The points of the lines (methods) that have more than one x: a sweep, not a single run."""
-    xs: dict[str, set[float]] = defaultdict(set)
-    for point in points:
-        xs[point[4]].add(round(point[0], 6))
-    return [p for p in points if len(xs[p[4]]) > 1]
-
-
-def _sweep_points(scores: Scores, key: str) -> tuple[list[Point], set[str]]:
-    """Final score against the setting ``key``: a line per method of the ablation and env, a
-    point per variant of it that nothing but ``key`` tells from the method's defaults (the
-    defaults' own point is their runs on that env, not pooled over every env they ran on), and
-    the envs of the lines."""
-    points, env_of = [], {}
-    for method in ABLATION:
-        for name, envs in scores.curves.items():
-            variant = scores.variants[name]
-            if variant.method != method or not variant.varies_only(key):
-                continue
-            for env, curves in envs.items():
-                finals = [final_score(scores.steps, c) for c in curves]
-                x = float(scores.runs[name][env][0].config[key])
-                line = f"{method} ({env})"
-                env_of[line] = env
-                points.append((x, *t_interval(np.array(finals)), line, len(finals)))
-    points = _varied(points)
-    return points, {env_of[p[4]] for p in points}
-
-
-def _teacher_points(scores: Scores, references: dict[str, Any]) -> tuple[list[Point], set[str]]:
-    """Final score against the teacher's normalised score: a line per method and env, a point per
-    variant that nothing but its teacher tells from the method's defaults (the defaults' own
-    point is the built-in teacher's), and the envs of the lines. The teacher's score is the mean
-    over the runs of their teacher's return (``Run.teacher_return``)."""
-    points, env_of = [], {}
-    for name, envs in scores.curves.items():
-        variant = scores.variants[name]
-        if variant.method == "baseline" or not variant.varies_only("teacher"):
-            continue
-        for env, curves in envs.items():
-            known = [
-                r.teacher_return for r in scores.runs[name][env] if r.teacher_return is not None
-            ]
-            if not known:
-                continue
-            ref = references[env]
-            finals = [final_score(scores.steps, c) for c in curves]
-            x = float(normalise(np.array([np.mean(known)]), ref["random"], ref["teacher"])[0])
-            line = f"{variant.method} ({env})"
-            env_of[line] = env
-            points.append((x, *t_interval(np.array(finals)), line, len(finals)))
-    points = _varied(points)
-    return points, {env_of[p[4]] for p in points}
+def _points(lines: list[Line]) -> tuple[list[Point], set[str]]:
+    """The lines' cells as points (the mean with its t interval, as the per-env table has
+    them), and the envs of the lines."""
+    points = [
+        (c.x, *t_interval(c.finals), line.name, len(c.finals)) for line in lines for c in line.cells
+    ]
+    return points, {line.env for line in lines}
 
 
 def _baseline_levels(scores: Scores, baseline: str, envs: set[str]) -> dict[str, float]:
@@ -442,11 +396,8 @@ def _parameter_figures(
 ) -> list[tuple[str, str]]:
     """Final score against K, T and the teacher's score, for the variants a sweep made."""
     figures = []
-    for key, prefix, label in (
-        ("clusters", "K", "K (value clusters)"),
-        ("truncate", "T", "T (truncation length)"),
-    ):
-        points, envs = _sweep_points(scores, key)
+    for key, prefix, label in SETTINGS:
+        points, envs = _points(setting_lines(scores, key))
         if points:
             name = f"{scores.algo}_sweep_{prefix}.png"
             plot_parameter(
@@ -457,7 +408,7 @@ def _parameter_figures(
                 levels=_baseline_levels(scores, baseline, envs),
             )
             figures.append((name, f"Final score against {label}"))
-    points, envs = _teacher_points(scores, references)
+    points, envs = _points(teacher_lines(scores, references))
     if points:
         name = f"{scores.algo}_sweep_teacher.png"
         plot_parameter(

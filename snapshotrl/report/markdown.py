@@ -14,6 +14,7 @@ import numpy as np
 
 from ..runs import RunDir
 from .figures import PAPER_NAMES, aggregate_variants, paper_curves
+from .parameters import SETTINGS, Line, setting_lines, teacher_lines, trend
 from .scores import HEADLINE, MIXED, MIXED_AGAINST, Run, Scores, Variant, card_of
 from .stats import (
     MIN_SEEDS_FOR_A_VERDICT,
@@ -231,9 +232,16 @@ def _version_text(key: str, value: Any) -> str:
 
 
 def algo_section(
-    scores: Scores, figures: list[tuple[str, str]], *, baseline: str, reps: int, paper: bool
+    scores: Scores,
+    figures: list[tuple[str, str]],
+    *,
+    baseline: str,
+    reps: int,
+    paper: bool,
+    references: dict[str, Any] | None = None,
 ) -> tuple[list[str], dict[str, Any]]:
-    """One algorithm's section of the report (its figures already drawn), and its headline numbers."""
+    """One algorithm's section of the report (its figures already drawn), and its headline
+    numbers. ``references``: the envs' random and teacher returns, for the teacher sweep's x."""
     variants = scores.ordered()
     md = [
         f"## {scores.algo.upper()}",
@@ -254,6 +262,7 @@ def algo_section(
         + _phase_end_table(scores, comparisons, baseline)
         + _mixed_starts_table(scores, baseline)
         + _phase_split_table(scores)
+        + _parameter_table(scores, references or {})
     )
     shown, _, envs = aggregate_variants(scores, baseline)
     if len(shown) > 1 and envs and paper and scores.algo in paper_curves():
@@ -267,6 +276,56 @@ def algo_section(
         f"**{caption}**\n\n![{caption}]({name})\n" for name, caption in figures
     ]
     return md, headline
+
+
+def _parameter_table(scores: Scores, references: dict[str, Any]) -> list[str]:
+    """Final score against K, T and the teacher's score, where a sweep varied them: each cell in
+    numbers, and the trend over the line's runs."""
+    rows = []
+    lines: list[tuple[str, Line, bool]] = [
+        (short, line, True) for key, short, _ in SETTINGS for line in setting_lines(scores, key)
+    ]
+    if references:
+        lines += [("teacher", line, False) for line in teacher_lines(scores, references)]
+    for setting, line, log2 in lines:
+        cells = "; ".join(
+            f"{c.x:{'g' if log2 else '.2f'}}: "
+            f"{_fmt(*t_interval(c.finals), seeds=len(c.finals))}, n = {len(c.finals)}"
+            for c in line.cells
+        )
+        found = trend(line, log2)
+        if found is None:
+            slope, verdict = "–", "too few runs for a slope"
+        else:
+            slope = f"{found.slope:+.3f} [{found.low:+.3f}, {found.high:+.3f}]"
+            if sum(len(c.finals) >= MIN_SEEDS_FOR_A_VERDICT for c in line.cells) < 2:
+                fewest = MIN_SEEDS_FOR_A_VERDICT
+                verdict = f"too few seeds to tell (fewer than 2 values with {fewest} runs)"
+            elif found.low > 0:
+                verdict = "**rises**"
+            elif found.high < 0:
+                verdict = "**falls**"
+            else:
+                verdict = "no clear slope (the interval spans 0)"
+        rows.append(f"| {setting} | {line.name} | {cells} | {slope} | {line.runs} | {verdict} |")
+    if not rows:
+        return []
+    return [
+        "### Final score against K, T and the teacher",
+        "",
+        "Each value of a setting a sweep varied, with the final normalised score of its runs: "
+        "mean [95% t interval], n = its runs; the method's own runs on the env are the cell of "
+        "its defaults (for the teacher: the built-in one). Slope: the least-squares slope of "
+        "the runs' final scores on log2 K or log2 T (the change per doubling), or on the "
+        "teacher's normalised score (the change from a teacher at 0 to one at 1), with its 95% t "
+        "interval over the line's runs; *rises* or *falls* only where the interval excludes 0 "
+        f"and at least two values have {MIN_SEEDS_FOR_A_VERDICT} runs or more.",
+        "",
+        "| setting | method (env) | final score at each value | slope [95% t] | runs | verdict |",
+        "|---|---|---|---|---|---|",
+        *rows,
+        "",
+    ]
 
 
 def _runs_left_out(scores: Scores) -> list[str]:

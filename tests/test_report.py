@@ -795,6 +795,34 @@ def test_the_k_figure_draws_each_env_apart_from_the_default_cells_runs_on_it(tmp
     assert "T (truncation length)" not in drawn  # no T variant: no T figure
 
 
+def test_a_run_whose_config_does_not_record_the_setting_is_no_cell_of_its_sweep(tmp_path):
+    from snapshotrl.report.parameters import setting_lines
+
+    for seed in (1, 2, 3):
+        write_run(tmp_path, "Hopper-v4", "s3rl", seed, np.full(len(STEPS), 0.8))
+        write_run(
+            tmp_path,
+            "Hopper-v4",
+            "s3rl",
+            seed,
+            np.full(len(STEPS), 0.5),
+            tag="K2",
+            config={"clusters": 2},
+        )
+    scores = report.build_scores(report.find_runs([tmp_path]), REFERENCES, "td3")
+    assert [(c.x, len(c.finals)) for c in setting_lines(scores, "clusters")[0].cells] == [
+        (2.0, 3),
+        (6.0, 3),
+    ]
+    for seed in (1, 2, 3):  # the defaults' runs, as if from before K was recorded
+        config = tmp_path / f"Hopper-v4__td3__s3rl__seed{seed}" / "config.json"
+        config.write_text(
+            json.dumps({k: v for k, v in json.loads(config.read_text()).items() if k != "clusters"})
+        )
+    scores = report.build_scores(report.find_runs([tmp_path]), REFERENCES, "td3")
+    assert setting_lines(scores, "clusters") == []  # one value left: no sweep to draw
+
+
 def test_a_sweeps_slope_is_the_least_squares_one_per_doubling_with_its_t_interval():
     """By hand: on log2 x = 1, 2, 3 the finals 1, 2, 4 have the slope 1.5, residuals 1/6, -1/3,
     1/6, s^2 = (1/6) / 1, se = sqrt(s^2 / 2), and t(0.975, 1 degree of freedom) = 12.706."""

@@ -65,7 +65,10 @@ def setting_lines(scores: Scores, key: str) -> list[Line]:
         if variant.method not in ABLATION or not variant.varies_only(key):
             continue
         for env, curves in envs.items():
-            x = float(scores.runs[name][env][0].config[key])
+            value = scores.runs[name][env][0].config.get(key)
+            if value is None:  # a config.json from before the setting was recorded
+                continue
+            x = float(value)
             finals = np.array([final_score(scores.steps, c) for c in curves])
             cells.setdefault((variant.method, env), []).append(Cell(x, finals))
     return _lines(cells)

@@ -779,11 +779,14 @@ def test_the_k_figure_draws_each_env_apart_from_the_default_cells_runs_on_it(tmp
     monkeypatch.setattr(
         figures,
         "plot_parameter",
-        lambda points, label, *a, levels=None: drawn.setdefault(label, (points, levels)),
+        lambda points, label, *a, levels=None, log2=False: drawn.setdefault(
+            label, (points, levels, log2)
+        ),
     )
     scores = report.build_scores(report.find_runs([tmp_path]), REFERENCES, "td3")
     figures._parameter_figures(scores, REFERENCES, tmp_path, "baseline")
-    points, levels = drawn["K (value clusters)"]
+    points, levels, log2 = drawn["K (value clusters)"]
+    assert log2  # K on a log2 axis, as the table's slope is per doubling
     assert sorted((x, round(y, 6), line, n) for x, y, _, _, line, n in points) == [
         (2.0, 0.5, "s3rl (Hopper-v4)", 3),
         (6.0, 0.8, "s3rl (Hopper-v4)", 3),
@@ -809,18 +812,67 @@ def test_a_run_whose_config_does_not_record_the_setting_is_no_cell_of_its_sweep(
             tag="K2",
             config={"clusters": 2},
         )
-    scores = report.build_scores(report.find_runs([tmp_path]), REFERENCES, "td3")
-    assert [(c.x, len(c.finals)) for c in setting_lines(scores, "clusters")[0].cells] == [
-        (2.0, 3),
-        (6.0, 3),
-    ]
-    for seed in (1, 2, 3):  # the defaults' runs, as if from before K was recorded
-        config = tmp_path / f"Hopper-v4__td3__s3rl__seed{seed}" / "config.json"
-        config.write_text(
-            json.dumps({k: v for k, v in json.loads(config.read_text()).items() if k != "clusters"})
+
+    def cells():
+        scores = report.build_scores(report.find_runs([tmp_path]), REFERENCES, "td3")
+        return [
+            [(c.x, len(c.finals)) for c in line.cells] for line in setting_lines(scores, "clusters")
+        ]
+
+    assert cells() == [[(2.0, 3), (6.0, 3)]]
+    for seeds, left in (((2,), [[(2.0, 3), (6.0, 2)]]), ((1, 2, 3), [])):
+        for seed in seeds:  # the defaults' runs, as if from before K was recorded
+            config = tmp_path / f"Hopper-v4__td3__s3rl__seed{seed}" / "config.json"
+            settings = json.loads(config.read_text())
+            settings.pop("clusters", None)
+            config.write_text(json.dumps(settings))
+        # seed 2 alone is left out, not its cell; then none is left but K = 2: no sweep
+        assert cells() == left, seeds
+
+
+def test_the_sweep_table_calls_a_slope_only_where_its_interval_excludes_0(tmp_path):
+    """K: 0.9, 0.7 and 0.6 at K = 2, 6 and 10, 3 runs each, falls. T: flat but noisy, no
+    clear slope. A variant that changes the teacher as well as K is no cell of the K line."""
+    from snapshotrl.report.markdown import _parameter_table
+
+    rng = np.random.default_rng(3)
+    for seed in (1, 2, 3):
+        noise = rng.normal(0, 0.01)
+        write_run(tmp_path, "Hopper-v4", "s3rl", seed, np.full(len(STEPS), 0.7 + noise))
+        for tag, config, final in (
+            ("K2", {"clusters": 2}, 0.9),
+            ("K10", {"clusters": 10}, 0.6),
+            ("T50", {"truncate": 50}, 0.7 + rng.normal(0, 0.2)),
+            ("T400", {"truncate": 400}, 0.7 + rng.normal(0, 0.2)),
+        ):
+            write_run(
+                tmp_path,
+                "Hopper-v4",
+                "s3rl",
+                seed,
+                np.full(len(STEPS), final + noise),
+                tag=tag,
+                config=config,
+            )
+        write_run(
+            tmp_path,
+            "Hopper-v4",
+            "s3rl",
+            seed,
+            np.zeros(len(STEPS)),
+            tag="K4__teacher-weak",
+            config={"clusters": 4},
+            sources={"teacher": "weak.pt", "teacher_episode_return": 900.0},
         )
     scores = report.build_scores(report.find_runs([tmp_path]), REFERENCES, "td3")
-    assert setting_lines(scores, "clusters") == []  # one value left: no sweep to draw
+    rows = {
+        row.split(" | ")[0]: row
+        for row in _parameter_table(scores, REFERENCES)
+        if row.startswith("| ")
+    }
+    k_row, t_row = rows["| K"], rows["| T"]
+    assert k_row.count(", n = 3") == 3 and "4: " not in k_row and "**falls**" in k_row, k_row
+    assert "no clear slope (the interval spans 0)" in t_row, t_row
 
 
 def test_a_sweeps_slope_is_the_least_squares_one_per_doubling_with_its_t_interval():
@@ -831,8 +883,8 @@ def test_a_sweeps_slope_is_the_least_squares_one_per_doubling_with_its_t_interva
     line = Line("s3rl", "Hopper-v4", [Cell(x, np.array([y])) for x, y in ((2, 1), (4, 2), (8, 4))])
     found = trend(line, log2=True)
     half = 12.7062 * math.sqrt((1 / 6) / 2)
-    assert (found.slope, found.low, found.high, found.runs) == pytest.approx(
-        (1.5, 1.5 - half, 1.5 + half, 3), abs=1e-3
+    assert (found.slope, found.low, found.high) == pytest.approx(
+        (1.5, 1.5 - half, 1.5 + half), abs=1e-3
     )
     assert trend(line, log2=False).slope == pytest.approx(0.5)  # on x itself: y = x / 2
     assert trend(Line("s3rl", "Hopper-v4", line.cells[:2]), log2=True) is None  # 2 runs

@@ -225,10 +225,12 @@ def plot_parameter(
     title: str,
     out: Path,
     levels: dict[str, float] | None = None,
+    log2: bool = False,
 ) -> Path:
     """Final score against a parameter: (x, mean, low, high, line, runs) points, one line per
-    method (each point with its number of runs), and ``levels`` as horizontal lines (the
-    baseline's final score, say)."""
+    method and env (each point with its number of runs), ``levels`` as horizontal lines (the
+    baseline's final score, say), and x on a log2 scale where ``log2`` (K and T, whose trend
+    the report gives per doubling)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.6), dpi=120)
     methods = sorted({p[4] for p in points})
@@ -242,6 +244,11 @@ def plot_parameter(
             ax.annotate(f"n={n}", (x, y), xytext=(4, 4), textcoords="offset points", fontsize=6)
     for (label, level), style in zip(sorted((levels or {}).items()), ("--", ":", "-.") * 9):
         ax.axhline(level, linestyle=style, linewidth=1, color="0.35", label=label)
+    if log2:
+        ax.set_xscale("log", base=2)
+        values = sorted({p[0] for p in points})
+        ax.set_xticks(values, [f"{v:g}" for v in values])
+        ax.minorticks_off()
     ax.set_xlabel(xlabel)
     ax.set_ylabel("final normalised score\n(mean, 95% t interval over seeds)")
     ax.set_title(title, fontsize=9)
@@ -406,6 +413,7 @@ def _parameter_figures(
                 f"{scores.algo.upper()}: final score against {prefix}",
                 out / name,
                 levels=_baseline_levels(scores, baseline, envs),
+                log2=True,
             )
             figures.append((name, f"Final score against {label}"))
     points, envs = _points(teacher_lines(scores, references))

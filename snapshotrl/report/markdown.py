@@ -238,7 +238,7 @@ def algo_section(
     baseline: str,
     reps: int,
     paper: bool,
-    references: dict[str, Any] | None = None,
+    references: dict[str, Any],
 ) -> tuple[list[str], dict[str, Any]]:
     """One algorithm's section of the report (its figures already drawn), and its headline
     numbers. ``references``: the envs' random and teacher returns, for the teacher sweep's x."""
@@ -262,7 +262,7 @@ def algo_section(
         + _phase_end_table(scores, comparisons, baseline)
         + _mixed_starts_table(scores, baseline)
         + _phase_split_table(scores)
-        + _parameter_table(scores, references or {})
+        + _parameter_table(scores, references)
     )
     shown, _, envs = aggregate_variants(scores, baseline)
     if len(shown) > 1 and envs and paper and scores.algo in paper_curves():
@@ -285,8 +285,7 @@ def _parameter_table(scores: Scores, references: dict[str, Any]) -> list[str]:
     lines: list[tuple[str, Line, bool]] = [
         (short, line, True) for key, short, _ in SETTINGS for line in setting_lines(scores, key)
     ]
-    if references:
-        lines += [("teacher", line, False) for line in teacher_lines(scores, references)]
+    lines += [("teacher", line, False) for line in teacher_lines(scores, references)]
     for setting, line, log2 in lines:
         cells = "; ".join(
             f"{c.x:{'g' if log2 else '.2f'}}: "
@@ -298,15 +297,11 @@ def _parameter_table(scores: Scores, references: dict[str, Any]) -> list[str]:
             slope, verdict = "–", "too few runs for a slope"
         else:
             slope = f"{found.slope:+.3f} [{found.low:+.3f}, {found.high:+.3f}]"
-            if sum(len(c.finals) >= MIN_SEEDS_FOR_A_VERDICT for c in line.cells) < 2:
+            if not line.decides:
                 fewest = MIN_SEEDS_FOR_A_VERDICT
                 verdict = f"too few seeds to tell (fewer than 2 values with {fewest} runs)"
-            elif found.low > 0:
-                verdict = "**rises**"
-            elif found.high < 0:
-                verdict = "**falls**"
             else:
-                verdict = "no clear slope (the interval spans 0)"
+                verdict = _verdict(found.low, found.high, "rises", "falls", "no clear slope")
         rows.append(f"| {setting} | {line.name} | {cells} | {slope} | {line.runs} | {verdict} |")
     if not rows:
         return []
@@ -319,7 +314,9 @@ def _parameter_table(scores: Scores, references: dict[str, Any]) -> list[str]:
         "the runs' final scores on log2 K or log2 T (the change per doubling), or on the "
         "teacher's normalised score (the change from a teacher at 0 to one at 1), with its 95% t "
         "interval over the line's runs; *rises* or *falls* only where the interval excludes 0 "
-        f"and at least two values have {MIN_SEEDS_FOR_A_VERDICT} runs or more.",
+        f"and at least two values have {MIN_SEEDS_FOR_A_VERDICT} runs or more. A variant that "
+        "changes more than one setting (a K x T grid's off-axis cells) is in the per-env table "
+        "only; runs whose config.json does not record the setting are left out.",
         "",
         "| setting | method (env) | final score at each value | slope [95% t] | runs | verdict |",
         "|---|---|---|---|---|---|",
@@ -399,8 +396,7 @@ def _final_scores_table(scores: Scores, variants: Sequence[str], reps: int) -> l
             if env not in scores.raw[variant]:
                 cells.append("–")
                 continue
-            raw = np.array([final_score(scores.steps, c) for c in scores.raw[variant][env]])
-            norm = np.array([final_score(scores.steps, c) for c in scores.curves[variant][env]])
+            raw, norm = scores.finals(variant, env, raw=True), scores.finals(variant, env)
             spread = f" ± {raw.std():.0f}" if len(raw) > 1 else ""
             interval = _fmt(*t_interval(norm), seeds=len(raw))
             n = f", n = {len(raw)}" if len(raw) > 1 else ""
@@ -558,8 +554,7 @@ def _observations(
 
 def _env_observation(scores: Scores, c: _Comparison, env: str, baseline: str, reps: int) -> str:
     """How a variant's final score and its speed compare with the baseline's on one env."""
-    xb = np.array([final_score(scores.steps, curve) for curve in scores.curves[c.variant][env]])
-    yb = np.array([final_score(scores.steps, curve) for curve in scores.curves[baseline][env]])
+    xb, yb = scores.finals(c.variant, env), scores.finals(baseline, env)
     difference, verdict = _difference_text(_difference(xb, yb), min(len(xb), len(yb)))
     final, half = (
         f"{what} {_reached(scores, c, env, baseline, fraction, reps)}"
@@ -589,13 +584,18 @@ def _difference_text(difference: Interval, fewest: int) -> tuple[str, str]:
         text = f"{d:+.2f} [{low:+.2f}, {high:+.2f}]"
     if fewest < MIN_SEEDS_FOR_A_VERDICT:
         verdict = f"too few seeds to tell (fewer than {MIN_SEEDS_FOR_A_VERDICT} on a side)"
-    elif low > 0:
-        verdict = "**higher**"
-    elif high < 0:
-        verdict = "**lower**"
     else:
-        verdict = "not clearly different (the interval spans 0)"
+        verdict = _verdict(low, high, "higher", "lower", "not clearly different")
     return text, verdict
+
+
+def _verdict(low: float, high: float, above: str, below: str, spans: str) -> str:
+    """What a 95% interval says of 0: ``above`` or ``below`` it (in bold) where it excludes it."""
+    if low > 0:
+        return f"**{above}**"
+    if high < 0:
+        return f"**{below}**"
+    return f"{spans} (the interval spans 0)"
 
 
 @dataclass

@@ -8,15 +8,13 @@ gives them in numbers, with the trend over the line's runs (``trend``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..wrappers import ABLATION
 from .scores import Scores, normalise
-from .stats import final_score
+from .stats import MIN_SEEDS_FOR_A_VERDICT
 
 # The settings a sweep varies, with what the report calls them: (config key, short name, label).
 SETTINGS = (
@@ -45,56 +43,59 @@ class Line:
     def runs(self) -> int:
         return sum(len(c.finals) for c in self.cells)
 
+    @property
+    def decides(self) -> bool:
+        """Whether its trend may be called: at least two values with MIN_SEEDS_FOR_A_VERDICT
+        runs or more each."""
+        return sum(len(c.finals) >= MIN_SEEDS_FOR_A_VERDICT for c in self.cells) >= 2
 
-def _lines(cells: dict[tuple[str, str], list[Cell]]) -> list[Line]:
+
+def _lines(cells: dict[tuple[str, str], dict[float, list[float]]]) -> list[Line]:
     """The lines with more than one value of the setting: a sweep, not a single cell."""
-    lines = []
-    for (method, env), found in sorted(cells.items()):
-        if len({round(c.x, 6) for c in found}) > 1:
-            lines.append(Line(method, env, sorted(found, key=lambda c: c.x)))
-    return lines
+    return [
+        Line(method, env, [Cell(x, np.array(finals)) for x, finals in sorted(found.items())])
+        for (method, env), found in sorted(cells.items())
+        if len(found) > 1
+    ]
 
 
 def setting_lines(scores: Scores, key: str) -> list[Line]:
     """Final score against the setting ``key`` (``clusters``, ``truncate``): a line per method
-    of the ablation and env, a cell per variant of it that nothing but ``key`` tells from the
-    method's defaults."""
-    cells: dict[tuple[str, str], list[Cell]] = {}
-    for name, envs in scores.curves.items():
+    and env, a cell per value of ``key`` among the variants of the method that nothing but
+    ``key`` tells from its defaults. Each run is placed by the value its config.json records;
+    a run that records none is left out."""
+    cells: dict[tuple[str, str], dict[float, list[float]]] = {}
+    for name in scores.curves:
         variant = scores.variants[name]
-        if variant.method not in ABLATION or not variant.varies_only(key):
+        if not variant.varies_only(key):
             continue
-        for env, curves in envs.items():
-            value = scores.runs[name][env][0].config.get(key)
-            if value is None:  # a config.json from before the setting was recorded
-                continue
-            x = float(value)
-            finals = np.array([final_score(scores.steps, c) for c in curves])
-            cells.setdefault((variant.method, env), []).append(Cell(x, finals))
+        for env, runs in scores.runs[name].items():
+            for run, final in zip(runs, scores.finals(name, env)):
+                if run.config.get(key) is not None:  # else from before it was recorded
+                    line = cells.setdefault((variant.method, env), {})
+                    line.setdefault(round(float(run.config[key]), 6), []).append(float(final))
     return _lines(cells)
 
 
 def teacher_lines(scores: Scores, references: dict[str, Any]) -> list[Line]:
     """Final score against the teacher's normalised score: a line per method (but the
     baseline) and env, a cell per variant that nothing but its teacher tells from the method's
-    defaults (the defaults' cell is the built-in teacher's). The teacher's score is the mean
-    over the cell's runs of their teacher's return (``Run.teacher_return``); runs that do not
-    know it are left out."""
-    cells: dict[tuple[str, str], list[Cell]] = {}
-    for name, envs in scores.curves.items():
+    defaults (the defaults' cell is the built-in teacher's), with all its runs. The cell's x is
+    the mean teacher's return (``Run.teacher_return``) of those of its runs that know it (they
+    all learned from the same teacher); a variant none of whose runs knows it is left out."""
+    cells: dict[tuple[str, str], dict[float, list[float]]] = {}
+    for name in scores.curves:
         variant = scores.variants[name]
         if variant.method == "baseline" or not variant.varies_only("teacher"):
             continue
-        for env, curves in envs.items():
-            known = [
-                r.teacher_return for r in scores.runs[name][env] if r.teacher_return is not None
-            ]
+        for env, runs in scores.runs[name].items():
+            known = [r.teacher_return for r in runs if r.teacher_return is not None]
             if not known:
                 continue
             ref = references[env]
             x = float(normalise(np.array([np.mean(known)]), ref["random"], ref["teacher"])[0])
-            finals = np.array([final_score(scores.steps, c) for c in curves])
-            cells.setdefault((variant.method, env), []).append(Cell(x, finals))
+            line = cells.setdefault((variant.method, env), {})
+            line.setdefault(round(x, 6), []).extend(scores.finals(name, env).tolist())
     return _lines(cells)
 
 
@@ -103,7 +104,6 @@ class Trend:
     slope: float
     low: float  # its 95% t interval
     high: float
-    runs: int
 
 
 def trend(line: Line, log2: bool) -> Trend | None:
@@ -118,6 +118,4 @@ def trend(line: Line, log2: bool) -> Trend | None:
         return None
     fit = stats.linregress(np.log2(xs) if log2 else xs, ys)
     half = float(stats.t.ppf(0.975, len(ys) - 2)) * fit.stderr
-    if not math.isfinite(half):
-        half = 0.0  # every run on the line (no spread around it)
-    return Trend(float(fit.slope), float(fit.slope - half), float(fit.slope + half), len(ys))
+    return Trend(float(fit.slope), float(fit.slope - half), float(fit.slope + half))

@@ -573,6 +573,12 @@ class Scores:
         )
         return [env for env in envs if seeds[env] >= n]
 
+    def finals(self, variant: str, env: str, raw: bool = False) -> np.ndarray:
+        """The final score of each of ``variant``'s runs on ``env``, in seed order (as
+        ``runs[variant][env]``): normalised, or in returns where ``raw``."""
+        curves = (self.raw if raw else self.curves)[variant][env]
+        return np.array([final_score(self.steps, c) for c in curves])
+
     def matrix(self, variant: str, envs: Sequence[str], final: bool = False) -> np.ndarray:
         """``(runs, tasks, steps)`` (or ``(runs, tasks)`` of final scores), with as many runs
         per env as the env with the fewest (rliable's bootstrap needs a full matrix)."""

@@ -755,6 +755,20 @@ def test_the_teacher_figure_has_the_built_in_teachers_point_and_the_baselines_le
     assert drawn["levels"] == {"baseline (Hopper-v4), n=3": pytest.approx(0.2)}
 
 
+def write_flat_variant(root, seed, final, tag, config, **kwargs):
+    """An s3rl run on Hopper-v4 of the variant ``tag`` whose score is ``final`` throughout."""
+    write_run(
+        root,
+        "Hopper-v4",
+        "s3rl",
+        seed,
+        np.full(len(STEPS), final),
+        tag=tag,
+        config=config,
+        **kwargs,
+    )
+
+
 def test_the_k_figure_draws_each_env_apart_from_the_default_cells_runs_on_it(tmp_path, monkeypatch):
     """The default cell (K = 6) is a point of the K sweep with its runs on the sweep's env only:
     s3rl's runs on the other envs it ran on (here Walker2d, far lower) stay out of the point.
@@ -766,15 +780,7 @@ def test_the_k_figure_draws_each_env_apart_from_the_default_cells_runs_on_it(tmp
         write_run(tmp_path, "Hopper-v4", "baseline", seed, np.full(len(STEPS), 0.3))
         write_run(tmp_path, "Hopper-v4", "s3rl", seed, np.full(len(STEPS), final))
         write_run(tmp_path, "Walker2d-v4", "s3rl", seed, np.full(len(STEPS), 0.1))
-        write_run(
-            tmp_path,
-            "Hopper-v4",
-            "s3rl",
-            seed,
-            np.full(len(STEPS), 0.5),
-            tag="K2",
-            config={"clusters": 2},
-        )
+        write_flat_variant(tmp_path, seed, 0.5, "K2", {"clusters": 2})
     drawn = {}
     monkeypatch.setattr(
         figures,
@@ -803,15 +809,7 @@ def test_a_run_whose_config_does_not_record_the_setting_is_no_cell_of_its_sweep(
 
     for seed in (1, 2, 3):
         write_run(tmp_path, "Hopper-v4", "s3rl", seed, np.full(len(STEPS), 0.8))
-        write_run(
-            tmp_path,
-            "Hopper-v4",
-            "s3rl",
-            seed,
-            np.full(len(STEPS), 0.5),
-            tag="K2",
-            config={"clusters": 2},
-        )
+        write_flat_variant(tmp_path, seed, 0.5, "K2", {"clusters": 2})
 
     def cells():
         scores = report.build_scores(report.find_runs([tmp_path]), REFERENCES, "td3")
@@ -838,30 +836,20 @@ def test_the_sweep_table_calls_a_slope_only_where_its_interval_excludes_0(tmp_pa
     rng = np.random.default_rng(3)
     for seed in (1, 2, 3):
         noise = rng.normal(0, 0.01)
-        write_run(tmp_path, "Hopper-v4", "s3rl", seed, np.full(len(STEPS), 0.7 + noise))
+        write_flat_variant(tmp_path, seed, 0.7 + noise, "", {})
         for tag, config, final in (
             ("K2", {"clusters": 2}, 0.9),
             ("K10", {"clusters": 10}, 0.6),
             ("T50", {"truncate": 50}, 0.7 + rng.normal(0, 0.2)),
             ("T400", {"truncate": 400}, 0.7 + rng.normal(0, 0.2)),
         ):
-            write_run(
-                tmp_path,
-                "Hopper-v4",
-                "s3rl",
-                seed,
-                np.full(len(STEPS), final + noise),
-                tag=tag,
-                config=config,
-            )
-        write_run(
+            write_flat_variant(tmp_path, seed, final + noise, tag, config)
+        write_flat_variant(
             tmp_path,
-            "Hopper-v4",
-            "s3rl",
             seed,
-            np.zeros(len(STEPS)),
-            tag="K4__teacher-weak",
-            config={"clusters": 4},
+            0.0,
+            "K4__teacher-weak",
+            {"clusters": 4},
             sources={"teacher": "weak.pt", "teacher_episode_return": 900.0},
         )
     scores = report.build_scores(report.find_runs([tmp_path]), REFERENCES, "td3")

@@ -742,7 +742,9 @@ def test_the_teacher_figure_has_the_built_in_teachers_point_and_the_baselines_le
     monkeypatch.setattr(
         figures,
         "plot_parameter",
-        lambda points, *a, levels=None: drawn.update(points=points, levels=levels),
+        lambda points, *a, levels=None, log2=None: drawn.update(
+            points=points, levels=levels, log2=log2
+        ),
     )
     scores = report.build_scores(report.find_runs([tmp_path]), REFERENCES, "td3")
     figures._parameter_figures(scores, REFERENCES, tmp_path, "baseline")
@@ -753,6 +755,7 @@ def test_the_teacher_figure_has_the_built_in_teachers_point_and_the_baselines_le
         (round(normalised[1], 6), 0.8, 3),
     ]
     assert drawn["levels"] == {"baseline (Hopper-v4), n=3": pytest.approx(0.2)}
+    assert drawn["log2"] is False  # the teacher's score on a linear axis, its slope per unit
 
 
 def write_flat_variant(root, seed, final, tag, config, **kwargs):
@@ -868,14 +871,15 @@ def test_a_sweeps_slope_is_the_least_squares_one_per_doubling_with_its_t_interva
     1/6, s^2 = (1/6) / 1, se = sqrt(s^2 / 2), and t(0.975, 1 degree of freedom) = 12.706."""
     from snapshotrl.report.parameters import Cell, Line, trend
 
-    line = Line("s3rl", "Hopper-v4", [Cell(x, np.array([y])) for x, y in ((2, 1), (4, 2), (8, 4))])
-    found = trend(line, log2=True)
+    cells = [Cell(x, np.array([y])) for x, y in ((2, 1), (4, 2), (8, 4))]
+    found = trend(Line("s3rl", "Hopper-v4", cells, log2=True))
     half = 12.7062 * math.sqrt((1 / 6) / 2)
     assert (found.slope, found.low, found.high) == pytest.approx(
         (1.5, 1.5 - half, 1.5 + half), abs=1e-3
     )
-    assert trend(line, log2=False).slope == pytest.approx(0.5)  # on x itself: y = x / 2
-    assert trend(Line("s3rl", "Hopper-v4", line.cells[:2]), log2=True) is None  # 2 runs
+    on_x = trend(Line("s3rl", "Hopper-v4", cells, log2=False))
+    assert on_x.slope == pytest.approx(0.5)  # on x itself: y = x / 2
+    assert trend(Line("s3rl", "Hopper-v4", cells[:2], log2=True)) is None  # 2 runs
 
 
 def test_every_curve_of_the_learning_curves_is_named_in_a_legend(tmp_path, monkeypatch):

@@ -380,20 +380,20 @@ def _mixed_figures(
     ]
 
 
-def _points(lines: list[Line]) -> tuple[list[Point], set[str]]:
+def _points(lines: list[Line]) -> tuple[list[Point], set[str], bool]:
     """The lines' cells as points (the mean with its t interval, as the per-env table has
-    them), and the envs of the lines."""
+    them), the envs of the lines, and whether their x is drawn on a log2 axis."""
     points = [
         (c.x, *t_interval(c.finals), line.name, len(c.finals)) for line in lines for c in line.cells
     ]
-    return points, {line.env for line in lines}
+    return points, {line.env for line in lines}, any(line.log2 for line in lines)
 
 
 def _baseline_levels(scores: Scores, baseline: str, envs: set[str]) -> dict[str, float]:
     """The baseline's mean final score on each of ``envs`` it ran on, with its number of runs."""
     levels = {}
     for env in sorted(envs & set(scores.envs(baseline))):
-        finals = scores.matrix(baseline, [env], final=True)
+        finals = scores.finals(baseline, env)
         levels[f"{baseline} ({env}), n={len(finals)}"] = float(finals.mean())
     return levels
 
@@ -404,7 +404,7 @@ def _parameter_figures(
     """Final score against K, T and the teacher's score, for the variants a sweep made."""
     figures = []
     for key, prefix, label in SETTINGS:
-        points, envs = _points(setting_lines(scores, key))
+        points, envs, log2 = _points(setting_lines(scores, key))
         if points:
             name = f"{scores.algo}_sweep_{prefix}.png"
             plot_parameter(
@@ -413,10 +413,10 @@ def _parameter_figures(
                 f"{scores.algo.upper()}: final score against {prefix}",
                 out / name,
                 levels=_baseline_levels(scores, baseline, envs),
-                log2=True,
+                log2=log2,
             )
             figures.append((name, f"Final score against {label}"))
-    points, envs = _points(teacher_lines(scores, references))
+    points, envs, log2 = _points(teacher_lines(scores, references))
     if points:
         name = f"{scores.algo}_sweep_teacher.png"
         plot_parameter(
@@ -425,6 +425,7 @@ def _parameter_figures(
             f"{scores.algo.upper()}: final score against the teacher",
             out / name,
             levels=_baseline_levels(scores, baseline, envs),
+            log2=log2,
         )
         figures.append((name, "Final score against the teacher's score"))
     return figures

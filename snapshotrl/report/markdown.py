@@ -282,17 +282,17 @@ def _parameter_table(scores: Scores, references: dict[str, Any]) -> list[str]:
     """Final score against K, T and the teacher's score, where a sweep varied them: each cell in
     numbers, and the trend over the line's runs."""
     rows = []
-    lines: list[tuple[str, Line, bool]] = [
-        (short, line, True) for key, short, _ in SETTINGS for line in setting_lines(scores, key)
+    lines: list[tuple[str, Line]] = [
+        (short, line) for key, short, _ in SETTINGS for line in setting_lines(scores, key)
     ]
-    lines += [("teacher", line, False) for line in teacher_lines(scores, references)]
-    for setting, line, log2 in lines:
+    lines += [("teacher", line) for line in teacher_lines(scores, references)]
+    for setting, line in lines:
         cells = "; ".join(
-            f"{c.x:{'g' if log2 else '.2f'}}: "
+            f"{c.x:{'g' if line.log2 else '.2f'}}: "
             f"{_fmt(*t_interval(c.finals), seeds=len(c.finals))}, n = {len(c.finals)}"
             for c in line.cells
         )
-        found = trend(line, log2)
+        found = trend(line)
         if found is None:
             slope, verdict = "–", "too few runs for a slope"
         else:

@@ -34,6 +34,7 @@ class Line:
     method: str
     env: str
     cells: list[Cell]
+    log2: bool  # its trend is on log2 of the setting (K, T: per doubling), else on the setting
 
     @property
     def name(self) -> str:
@@ -50,10 +51,10 @@ class Line:
         return sum(len(c.finals) >= MIN_SEEDS_FOR_A_VERDICT for c in self.cells) >= 2
 
 
-def _lines(cells: dict[tuple[str, str], dict[float, list[float]]]) -> list[Line]:
+def _lines(cells: dict[tuple[str, str], dict[float, list[float]]], log2: bool) -> list[Line]:
     """The lines with more than one value of the setting: a sweep, not a single cell."""
     return [
-        Line(method, env, [Cell(x, np.array(finals)) for x, finals in sorted(found.items())])
+        Line(method, env, [Cell(x, np.array(ys)) for x, ys in sorted(found.items())], log2)
         for (method, env), found in sorted(cells.items())
         if len(found) > 1
     ]
@@ -74,7 +75,7 @@ def setting_lines(scores: Scores, key: str) -> list[Line]:
                 if run.config.get(key) is not None:  # else from before it was recorded
                     line = cells.setdefault((variant.method, env), {})
                     line.setdefault(round(float(run.config[key]), 6), []).append(float(final))
-    return _lines(cells)
+    return _lines(cells, log2=True)
 
 
 def teacher_lines(scores: Scores, references: dict[str, Any]) -> list[Line]:
@@ -96,7 +97,7 @@ def teacher_lines(scores: Scores, references: dict[str, Any]) -> list[Line]:
             x = float(normalise(np.array([np.mean(known)]), ref["random"], ref["teacher"])[0])
             line = cells.setdefault((variant.method, env), {})
             line.setdefault(round(x, 6), []).extend(scores.finals(name, env).tolist())
-    return _lines(cells)
+    return _lines(cells, log2=False)
 
 
 @dataclass
@@ -106,16 +107,16 @@ class Trend:
     high: float
 
 
-def trend(line: Line, log2: bool) -> Trend | None:
+def trend(line: Line) -> Trend | None:
     """The least-squares slope of the runs' final scores on the setting (on log2 of it where
-    ``log2``: the change per doubling), with its 95% t interval (n - 2 degrees of freedom);
-    None with fewer than 3 runs, where the interval has no degrees of freedom."""
+    ``line.log2``: the change per doubling), with its 95% t interval (n - 2 degrees of
+    freedom); None with fewer than 3 runs, where the interval has no degrees of freedom."""
     from scipy import stats
 
     xs = np.concatenate([np.full(len(c.finals), c.x) for c in line.cells])
     ys = np.concatenate([c.finals for c in line.cells])
     if len(ys) < 3:
         return None
-    fit = stats.linregress(np.log2(xs) if log2 else xs, ys)
+    fit = stats.linregress(np.log2(xs) if line.log2 else xs, ys)
     half = float(stats.t.ppf(0.975, len(ys) - 2)) * fit.stderr
     return Trend(float(fit.slope), float(fit.slope - half), float(fit.slope + half))

@@ -1137,10 +1137,13 @@ def test_a_folder_of_links_to_runs_is_a_folder_of_runs(tmp_path):
     assert all(r.path.parent == links for r in runs)
 
 
-def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_the_end(tmp_path):
+def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_the_end(
+    tmp_path, monkeypatch
+):
     """s3rl dips by the phase's end (50k) and ends higher than the baseline; s3rl+mix keeps the
     baseline's score at 50k and ends between the two. Its row says so per env and over both."""
     root = tmp_path / "runs"
+    monkeypatch.setitem(REFERENCES, "Ant-v4", {"random": 0.0, "teacher": 5000.0})
     rising = 0.6 * np.minimum(STEPS / 150_000, 1)
     for seed, noise in enumerate((0.0, 0.01, -0.01), 1):
         for env, lift in (("Hopper-v4", 0.0), ("Walker2d-v4", 0.1)):
@@ -1165,6 +1168,8 @@ def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_t
                     json.dumps(json.loads(s3rl_run.read_text()) | {"phase": all_snapshots})
                 )
         write_run(root, "Hopper-v4", "s3rl+stall", seed, rising + 0.3 + noise)  # one env only
+        for method in ("baseline", "s3rl"):  # an env the mixed starts did not run on
+            write_run(root, "Ant-v4", method, seed, rising + noise)
     refs = tmp_path / "refs.json"
     refs.write_text(json.dumps(REFERENCES))
     out = tmp_path / "report"
@@ -1194,8 +1199,9 @@ def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_t
     starts = np.mean([3 / 5, 6 / 8, 9 / 11])
     assert row == f"| s3rl+mix | Hopper-v4 | 40% (20% to 60%) | {starts:.0%} | 3 of 3 |"
     assert "| s3rl | Hopper-v4 | 100% (100% to 100%) | 100% | 3 of 3 |" in split
-    # its figures: s3rl+mix (on both envs) next to baseline and s3rl, per env and aggregated;
-    # s3rl+stall, on Hopper only, is left to the variants' figure
+    # its figures: s3rl+mix (on both its envs) next to baseline and s3rl, per env and
+    # aggregated over those two, though baseline and s3rl ran on Ant-v4 too; s3rl+stall, on
+    # Hopper only, is left to the variants' figure
     for name, caption in (
         ("td3_mixed_starts.png", "Mixed starts per env: s3rl+mix next to baseline and s3rl"),
         ("td3_mixed_aggregate.png", "over Hopper-v4, Walker2d-v4: s3rl+mix next to baseline"),

@@ -352,18 +352,17 @@ def _variant_figures(
 def _mixed_figures(
     scores: Scores, references: dict[str, Any], out: Path, baseline: str, reps: int
 ) -> list[tuple[str, str]]:
-    """The mixed-starts variants run on every env the baseline and s3rl share, next to both:
-    the curves per env and the aggregate, the phase shaded (a pilot's variant run on fewer envs
-    is in the variants figure, and in the mixed-starts table)."""
+    """The mixed-starts variants next to the baseline and s3rl, over the most envs that one of
+    them shares with both: the curves per env and the aggregate, the phase shaded. Those run on
+    all of these envs are drawn (a pilot's variant run on fewer is in the variants figure, and
+    in the mixed-starts table); the baseline and s3rl may have run on more envs."""
     reference = scores.untagged([MIXED_AGAINST])
     if not reference:
         return []
-    envs = scores.envs(baseline, reference[0])
-    mixed = [
-        v
-        for v in scores.ordered()
-        if scores.variants[v].method in MIXED and envs and set(envs) <= set(scores.envs(v))
-    ]
+    candidates = [v for v in scores.ordered() if scores.variants[v].method in MIXED]
+    shared = [scores.envs(baseline, reference[0], v) for v in candidates]
+    envs = max(shared, key=len, default=[])
+    mixed = [v for v, have in zip(candidates, shared) if envs and set(envs) <= set(have)]
     if not mixed:
         return []
     shown = [baseline, reference[0], *mixed]

@@ -1207,10 +1207,16 @@ def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_t
         ("td3_mixed_aggregate.png", "over Hopper-v4, Walker2d-v4: s3rl+mix next to baseline"),
     ):
         assert (out / name).stat().st_size > 10_000 and caption in text and name in text
-    # a report without s3rl+mix or s3rl+stall runs has no such section
+    # a report without s3rl+mix or s3rl+stall runs has no such section, and its figures are
+    # gone from the folder, where a figure of the user's (not in report.md) stays
     for run in [*root.glob("*s3rl+mix*"), *root.glob("*s3rl+stall*")]:
         shutil.rmtree(run)
+    (out / "td3_mine.png").write_bytes(b"not the report's")
     assert main([*argv, "--no-paper"]) == 0
     assert "### Mixed starts" not in (out / "report.md").read_text()
     assert "Mixed starts per env" not in (out / "report.md").read_text()
+    assert not (out / "td3_mixed_starts.png").exists()
+    assert not (out / "td3_mixed_aggregate.png").exists()
+    assert (out / "td3_mine.png").read_bytes() == b"not the report's"
+    assert (out / "td3_learning_curves.png").stat().st_size > 10_000  # drawn again
     assert "Where the phase's steps went" not in (out / "report.md").read_text()  # s3rl's alone

@@ -27,6 +27,7 @@ sweep`` write them) and writes ``report/report.md`` with its tables and PNG figu
 from __future__ import annotations
 
 import json
+import re
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
@@ -127,7 +128,9 @@ def write_report(
 ) -> Path:
     """Read the runs under ``roots``, write ``out/report.md`` and its figures; returns its path.
     ``envs`` / ``algos``: only the runs on these env ids / of these algorithms (all by default),
-    say the envs that have more seeds than the others, which the aggregate cuts to their seeds."""
+    say the envs that have more seeds than the others, which the aggregate cuts to their seeds.
+    A figure that the ``report.md`` already in ``out`` showed and this report no longer draws is
+    removed, so that nothing links a figure of runs since changed; other files are left."""
     try:
         import matplotlib  # noqa: F401
         import rliable  # noqa: F401
@@ -151,6 +154,7 @@ def write_report(
             f"no {baseline!r} runs to compare with; the variants here: {', '.join(variants)}"
         )
     out.mkdir(parents=True, exist_ok=True)
+    earlier = _figures_shown(out / "report.md")
     references = references_by_algorithm(
         {(r.env_id, r.algo) for r in runs},
         references_path or out / "reference_scores.json",
@@ -177,11 +181,13 @@ def write_report(
     paper = paper and x == X_AXES[0]  # the paper's curves are over the student's steps
     md = header_section(runs, roots, references, reps=reps, command=command, x=x, left_out=left_out)
     headline: dict[str, Any] = {}
+    drawn: set[str] = set()
     for algo in sorted({r.algo for r in runs if r.finished}):
         scores = build_scores(runs, references[algo], algo, x=x)
         figures = draw_figures(
             scores, references[algo], out, baseline=baseline, reps=reps, paper=paper
         )
+        drawn.update(name for name, _ in figures)
         section, numbers = algo_section(
             scores, figures, baseline=baseline, reps=reps, paper=paper, references=references[algo]
         )
@@ -192,7 +198,19 @@ def write_report(
     md += ["## Versions", "", *_versions_section(runs), ""]
     (out / "report.md").write_text("\n".join(md))
     (out / "headline.json").write_text(json.dumps(headline, indent=2) + "\n")
+    for name in earlier - drawn:
+        (out / name).unlink(missing_ok=True)
     return out / "report.md"
+
+
+def _figures_shown(report_md: Path) -> set[str]:
+    """The file names of the figures a report.md shows (``![caption](name.png)`` lines, names
+    without a folder); none where there is no report.md."""
+    if not report_md.is_file():
+        return set()
+    lines = report_md.read_text(errors="replace").splitlines()
+    shown = (re.search(r"\]\(([^()/\\]+\.png)\)\s*$", x) for x in lines if x.startswith("!["))
+    return {m.group(1) for m in shown if m}
 
 
 def _only(runs: list[Run], field: str, wanted: Sequence[str] | None, what: str) -> list[Run]:

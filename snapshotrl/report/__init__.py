@@ -199,7 +199,8 @@ def write_report(
     (out / "report.md").write_text("\n".join(md))
     (out / "headline.json").write_text(json.dumps(headline, indent=2) + "\n")
     for name in earlier - drawn:
-        (out / name).unlink(missing_ok=True)
+        if (out / name).is_file():  # not a folder that happens to end in .png
+            (out / name).unlink()
     return out / "report.md"
 
 

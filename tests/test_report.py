@@ -1212,7 +1212,11 @@ def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_t
     for run in [*root.glob("*s3rl+mix*"), *root.glob("*s3rl+stall*")]:
         shutil.rmtree(run)
     (out / "td3_mine.png").write_bytes(b"not the report's")
+    (out / "td3_folder.png").mkdir()  # listed in report.md, but a folder: it stays
+    with (out / "report.md").open("a") as md:
+        md.write("\n![a folder](td3_folder.png)\n")
     assert main([*argv, "--no-paper"]) == 0
+    assert (out / "td3_folder.png").is_dir()
     assert "### Mixed starts" not in (out / "report.md").read_text()
     assert "Mixed starts per env" not in (out / "report.md").read_text()
     assert not (out / "td3_mixed_starts.png").exists()

@@ -1224,3 +1224,34 @@ def test_mixed_starts_are_held_to_the_baseline_at_the_phase_end_and_to_s3rl_at_t
     assert (out / "td3_mine.png").read_bytes() == b"not the report's"
     assert (out / "td3_learning_curves.png").stat().st_size > 10_000  # drawn again
     assert "Where the phase's steps went" not in (out / "report.md").read_text()  # s3rl's alone
+
+
+def test_a_variant_row_over_other_envs_than_the_baselines_gets_the_baselines_mean_on_its_envs():
+    # The baseline has Ant-v4 at 3 seeds, s3rl at 1: the baseline's own row is over 4 envs, s3rl's
+    # over 3. Its row is to be read against the baseline on those 3 (0.5 a run), not on 4.
+    from snapshotrl.report import markdown
+
+    steps = np.arange(0, 100_001, 5_000)
+    ramp = np.linspace(0, 1, len(steps))
+    three = ("Hopper-v4", "Walker2d-v4", "HalfCheetah-v4")
+    curves = {
+        "baseline": {env: np.stack([ramp * 0.5] * 3) for env in three},
+        "s3rl": {env: np.stack([ramp * 0.8] * 3) for env in three},
+    }
+    curves["baseline"]["Ant-v4"] = np.stack([ramp * 0.1] * 3)
+    curves["s3rl"]["Ant-v4"] = np.stack([ramp * 0.8])
+    scores = report.Scores("td3", steps, curves, {}, {})
+    rows = [markdown._compare(scores, v, "baseline", reps=50) for v in ("baseline", "s3rl")]
+    table = "\n".join(markdown._against_baseline_table(scores, rows, "baseline"))
+    assert "| baseline | Ant-v4, HalfCheetah-v4, Hopper-v4, Walker2d-v4 | 12 |" in table
+    note = [line for line in table.splitlines() if "not the baseline row's" in line]
+    assert len(note) == 1 and note[0].startswith(
+        "- On HalfCheetah-v4, Hopper-v4, Walker2d-v4 (the envs of s3rl;"
+    )
+    assert "baseline's Mean is 0.49 [" in note[0] and note[0].endswith("(9 runs)")
+    # Over the same envs and seeds as the baseline's row: no such line.
+    curves["s3rl"]["Ant-v4"] = np.stack([ramp * 0.8] * 3)
+    rows = [markdown._compare(scores, v, "baseline", reps=50) for v in ("baseline", "s3rl")]
+    assert "not the baseline row's" not in "\n".join(
+        markdown._against_baseline_table(scores, rows, "baseline")
+    )

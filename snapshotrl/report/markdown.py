@@ -419,6 +419,9 @@ class _Comparison:
     # fraction of the baseline's final score -> (sample-efficiency ratio, its bootstrap interval)
     ratios: dict[float, tuple[dict[str, Any], Interval]] = field(default_factory=dict)
     few: bool = False  # one seed on a side: no interval to speak of
+    # the baseline's (Mean, IQM) on these envs and as many seeds as it has of each: what the
+    # variant's row compares with where the baseline's own row is over other envs or seeds
+    baseline_on_envs: tuple[Interval, Interval, int] | None = None
 
 
 def _compare(scores: Scores, variant: str, baseline: str, reps: int) -> _Comparison:
@@ -433,6 +436,9 @@ def _compare(scores: Scores, variant: str, baseline: str, reps: int) -> _Compari
         return comparison
     x, y = scores.matrix(variant, envs, final=True), scores.matrix(baseline, envs, final=True)
     comparison.poi = probability_of_improvement(x, y, reps=reps)
+    own = interval_estimates({"x": y}, reps=reps)["x"]
+    b_mean, b_iqm = (tuple(float(np.ravel(a)[0]) for a in own[k]) for k in ("Mean", "IQM"))
+    comparison.baseline_on_envs = (b_mean, b_iqm, y.shape[0])
     b_curves, m_curves = scores.matrix(baseline, envs), scores.matrix(variant, envs)
     for fraction in (1.0, 0.5):
         ratio = sample_efficiency_ratio(
@@ -481,7 +487,30 @@ def _against_baseline_table(
         for env in c.all_envs
         if env not in c.envs
     ]
+    notes += _baseline_on_other_envs(comparisons, baseline)
     return md + ([""] + notes if notes else [])
+
+
+def _baseline_on_other_envs(comparisons: Sequence[_Comparison], baseline: str) -> list[str]:
+    """A line per set of envs (and seeds) that variants' rows are over and the baseline's own row
+    is not: the baseline's Mean and IQM on them, the numbers those rows are to be read against."""
+    own = next((c for c in comparisons if c.variant == baseline), None)
+    groups: dict[tuple[tuple[str, ...], int], list[_Comparison]] = {}
+    for c in comparisons:
+        if c.variant == baseline or c.baseline_on_envs is None:
+            continue
+        seeds = c.baseline_on_envs[2]
+        if own is None or (own.envs, own.seeds) != (c.envs, seeds):
+            groups.setdefault((tuple(c.envs), seeds), []).append(c)
+    lines = []
+    for (envs, seeds), rows in groups.items():
+        mean, iqm_, _ = rows[0].baseline_on_envs  # type: ignore[misc]
+        lines.append(
+            f"- On {', '.join(envs)} (the envs of {', '.join(c.variant for c in rows)}; not the "
+            f"{baseline} row's): {baseline}'s Mean is {_fmt(*mean, seeds=seeds)} and its IQM "
+            f"{_fmt(*iqm_, seeds=seeds)} ({seeds * len(envs)} runs)"
+        )
+    return lines
 
 
 def _seed_counts(scores: Scores, c: _Comparison, env: str, baseline: str) -> str:

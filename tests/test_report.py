@@ -679,7 +679,7 @@ def test_an_env_with_fewer_seeds_so_far_stays_out_of_the_aggregate_not_in_it_at_
     ]
     c = markdown._compare(scores, "s3rl", "baseline", reps=50)
     assert (c.seeds, c.all_envs) == (3, sorted(envs))
-    table = "\n".join(markdown._against_baseline_table(scores, [c], "baseline"))
+    table = "\n".join(markdown._against_baseline_table(scores, [c], "baseline", reps=50))
     assert "| s3rl | HalfCheetah-v4, Hopper-v4, Walker2d-v4 | 9 |" in table
     assert "- s3rl: Ant-v4 left out of the aggregates (1 run a side, against 3 in them)" in table
     lines = "\n".join(markdown._observations(scores, [c], "baseline", reps=50))
@@ -1242,7 +1242,7 @@ def test_a_variant_row_over_other_envs_than_the_baselines_gets_the_baselines_mea
     curves["s3rl"]["Ant-v4"] = np.stack([ramp * 0.8])
     scores = report.Scores("td3", steps, curves, {}, {})
     rows = [markdown._compare(scores, v, "baseline", reps=50) for v in ("baseline", "s3rl")]
-    table = "\n".join(markdown._against_baseline_table(scores, rows, "baseline"))
+    table = "\n".join(markdown._against_baseline_table(scores, rows, "baseline", reps=50))
     assert "| baseline | Ant-v4, HalfCheetah-v4, Hopper-v4, Walker2d-v4 | 12 |" in table
     note = [line for line in table.splitlines() if "not the baseline row's" in line]
     assert len(note) == 1 and note[0].startswith(
@@ -1253,5 +1253,5 @@ def test_a_variant_row_over_other_envs_than_the_baselines_gets_the_baselines_mea
     curves["s3rl"]["Ant-v4"] = np.stack([ramp * 0.8] * 3)
     rows = [markdown._compare(scores, v, "baseline", reps=50) for v in ("baseline", "s3rl")]
     assert "not the baseline row's" not in "\n".join(
-        markdown._against_baseline_table(scores, rows, "baseline")
+        markdown._against_baseline_table(scores, rows, "baseline", reps=50)
     )

@@ -257,7 +257,7 @@ def algo_section(
         _compare(scores, v, baseline, reps) for v in variants if scores.envs(v, baseline)
     ]
     md += (
-        _against_baseline_table(scores, comparisons, baseline)
+        _against_baseline_table(scores, comparisons, baseline, reps=reps)
         + _observations(scores, comparisons, baseline, reps)
         + _phase_end_table(scores, comparisons, baseline)
         + _mixed_starts_table(scores, baseline)
@@ -419,26 +419,26 @@ class _Comparison:
     # fraction of the baseline's final score -> (sample-efficiency ratio, its bootstrap interval)
     ratios: dict[float, tuple[dict[str, Any], Interval]] = field(default_factory=dict)
     few: bool = False  # one seed on a side: no interval to speak of
-    # the baseline's (Mean, IQM) on these envs and as many seeds as it has of each: what the
-    # variant's row compares with where the baseline's own row is over other envs or seeds
-    baseline_on_envs: tuple[Interval, Interval, int] | None = None
+
+
+def _mean_iqm(finals: np.ndarray, reps: int) -> tuple[Interval, Interval]:
+    """The Mean and IQM of a ``(runs, tasks)`` matrix of final scores, each with its interval."""
+    estimates = interval_estimates({"x": finals}, reps=reps)["x"]
+    mean, iqm_ = (tuple(float(np.ravel(a)[0]) for a in estimates[k]) for k in ("Mean", "IQM"))
+    return mean, iqm_
 
 
 def _compare(scores: Scores, variant: str, baseline: str, reps: int) -> _Comparison:
     """The aggregates of ``variant`` (over Scores.aggregate_envs) and, unless it is the
     baseline, how it does against it."""
     envs = scores.aggregate_envs(variant, baseline)
-    finals = interval_estimates({"x": scores.matrix(variant, envs, final=True)}, reps=reps)["x"]
-    mean, iqm_ = (tuple(float(np.ravel(a)[0]) for a in finals[k]) for k in ("Mean", "IQM"))
+    mean, iqm_ = _mean_iqm(scores.matrix(variant, envs, final=True), reps)
     seeds = scores.matrix(variant, envs).shape[0]
     comparison = _Comparison(variant, envs, scores.envs(variant, baseline), seeds, mean, iqm_)
     if variant == baseline:
         return comparison
     x, y = scores.matrix(variant, envs, final=True), scores.matrix(baseline, envs, final=True)
     comparison.poi = probability_of_improvement(x, y, reps=reps)
-    own = interval_estimates({"x": y}, reps=reps)["x"]
-    b_mean, b_iqm = (tuple(float(np.ravel(a)[0]) for a in own[k]) for k in ("Mean", "IQM"))
-    comparison.baseline_on_envs = (b_mean, b_iqm, y.shape[0])
     b_curves, m_curves = scores.matrix(baseline, envs), scores.matrix(variant, envs)
     for fraction in (1.0, 0.5):
         ratio = sample_efficiency_ratio(
@@ -453,7 +453,7 @@ def _compare(scores: Scores, variant: str, baseline: str, reps: int) -> _Compari
 
 
 def _against_baseline_table(
-    scores: Scores, comparisons: Sequence[_Comparison], baseline: str
+    scores: Scores, comparisons: Sequence[_Comparison], baseline: str, *, reps: int
 ) -> list[str]:
     """A row per variant: its aggregates, P(improvement) and sample-efficiency ratios."""
     md = [
@@ -487,27 +487,30 @@ def _against_baseline_table(
         for env in c.all_envs
         if env not in c.envs
     ]
-    notes += _baseline_on_other_envs(comparisons, baseline)
+    notes += _baseline_on_other_envs(scores, comparisons, baseline, reps)
     return md + ([""] + notes if notes else [])
 
 
-def _baseline_on_other_envs(comparisons: Sequence[_Comparison], baseline: str) -> list[str]:
-    """A line per set of envs (and seeds) that variants' rows are over and the baseline's own row
-    is not: the baseline's Mean and IQM on them, the numbers those rows are to be read against."""
+def _baseline_on_other_envs(
+    scores: Scores, comparisons: Sequence[_Comparison], baseline: str, reps: int
+) -> list[str]:
+    """A line per set of envs that variants' rows are over and the baseline's own row is not (or
+    not at the same seeds): the baseline's Mean and IQM there, what those rows read against."""
     own = next((c for c in comparisons if c.variant == baseline), None)
-    groups: dict[tuple[tuple[str, ...], int], list[_Comparison]] = {}
+    groups: dict[tuple[str, ...], list[str]] = {}
     for c in comparisons:
-        if c.variant == baseline or c.baseline_on_envs is None:
-            continue
-        seeds = c.baseline_on_envs[2]
-        if own is None or (own.envs, own.seeds) != (c.envs, seeds):
-            groups.setdefault((tuple(c.envs), seeds), []).append(c)
+        if c.variant != baseline:
+            groups.setdefault(tuple(c.envs), []).append(c.variant)
     lines = []
-    for (envs, seeds), rows in groups.items():
-        mean, iqm_, _ = rows[0].baseline_on_envs  # type: ignore[misc]
+    for envs, variants in groups.items():
+        finals = scores.matrix(baseline, envs, final=True)
+        seeds = finals.shape[0]
+        if own is not None and (own.envs, own.seeds) == (list(envs), seeds):
+            continue
+        mean, iqm_ = _mean_iqm(finals, reps)
         lines.append(
-            f"- On {', '.join(envs)} (the envs of {', '.join(c.variant for c in rows)}; not the "
-            f"{baseline} row's): {baseline}'s Mean is {_fmt(*mean, seeds=seeds)} and its IQM "
+            f"- On {', '.join(envs)} (the envs of {', '.join(variants)}; not the {baseline} "
+            f"row's): {baseline}'s Mean is {_fmt(*mean, seeds=seeds)} and its IQM "
             f"{_fmt(*iqm_, seeds=seeds)} ({seeds * len(envs)} runs)"
         )
     return lines

@@ -684,6 +684,11 @@ def test_an_env_with_fewer_seeds_so_far_stays_out_of_the_aggregate_not_in_it_at_
     assert "- s3rl: Ant-v4 left out of the aggregates (1 run a side, against 3 in them)" in table
     lines = "\n".join(markdown._observations(scores, [c], "baseline", reps=50))
     assert "- Ant-v4, s3rl: final normalised score 0.78 vs 0.49" in lines
+    # Unequal sides are counted each, in the singular where one run is all it has.
+    curves["baseline"]["Ant-v4"] = np.stack([ramp * 0.5] * 2)
+    c = markdown._compare(scores, "s3rl", "baseline", reps=50)
+    table = "\n".join(markdown._against_baseline_table(scores, [c], "baseline", reps=50))
+    assert "- s3rl: Ant-v4 left out of the aggregates (1 run of it, 2 of baseline, against" in table
     # Once the fourth has as many seeds, it is in; at a tie of runs, more envs win.
     for variant in curves:
         curves[variant]["Ant-v4"] = np.stack([ramp] * 3)

@@ -520,7 +520,7 @@ def _seed_counts(scores: Scores, c: _Comparison, env: str, baseline: str) -> str
     counts = [len(scores.curves[v][env]) for v in (c.variant, baseline)]
     if counts[0] == counts[1]:
         return f"{counts[0]} run{'s' if counts[0] > 1 else ''} a side"
-    return f"{counts[0]} runs of it, {counts[1]} of {baseline}"
+    return f"{counts[0]} run{'s' if counts[0] > 1 else ''} of it, {counts[1]} of {baseline}"
 
 
 def _headline_entry(scores: Scores, c: _Comparison, baseline: str, reps: int) -> dict[str, Any]:

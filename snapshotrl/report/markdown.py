@@ -34,6 +34,11 @@ MAIN = tuple(Variant(m) for m in HEADLINE)  # the variants with a line in headli
 Interval = tuple[float, float, float]
 
 
+def _count(n: int, noun: str) -> str:
+    """``n`` and ``noun``, plural unless ``n`` is 1: "1 run", "3 runs"."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 def _fmt(point: float, low: float, high: float, digits: int = 2, seeds: int = 2) -> str:
     """``point [low, high]``; with one seed per env there is nothing to resample: no interval."""
     if seeds < 2:
@@ -181,7 +186,7 @@ def _versions_section(runs: Sequence[Run]) -> list[str]:
             )
     md = []
     for line, group in sorted(groups.items()):
-        md.append(f"- {line}: {group['runs']} run{'s' if group['runs'] != 1 else ''}")
+        md.append(f"- {line}: {_count(group['runs'], 'run')}")
         if group["commits"]:
             md.append(
                 "  - snapshotrl commits: "
@@ -519,8 +524,8 @@ def _baseline_on_other_envs(
 def _seed_counts(scores: Scores, c: _Comparison, env: str, baseline: str) -> str:
     counts = [len(scores.curves[v][env]) for v in (c.variant, baseline)]
     if counts[0] == counts[1]:
-        return f"{counts[0]} run{'s' if counts[0] > 1 else ''} a side"
-    return f"{counts[0]} run{'s' if counts[0] > 1 else ''} of it, {counts[1]} of {baseline}"
+        return f"{_count(counts[0], 'run')} a side"
+    return f"{_count(counts[0], 'run')} of it, {counts[1]} of {baseline}"
 
 
 def _headline_entry(scores: Scores, c: _Comparison, baseline: str, reps: int) -> dict[str, Any]:
@@ -844,12 +849,8 @@ def _paper_comparison(scores: Scores, variants: Sequence[str], envs: Sequence[st
         f"(Hopper, Walker2d, HalfCheetah, Ant, Swimmer, Humanoid), digitised at {int(steps[at]):,} steps; the paper "
         "does not say how it normalises, so compare the gap more than the levels.",
         "",
-        f"| method | ours, {len(envs)} env{'s' if len(envs) > 1 else ''} | "
-        + (
-            f"ours, {len(every)} envs ({seeds} seed{'s' if seeds > 1 else ''} each) | "
-            if wider
-            else ""
-        )
+        f"| method | ours, {_count(len(envs), 'env')} | "
+        + (f"ours, {len(every)} envs ({_count(seeds, 'seed')} each) | " if wider else "")
         + "paper, 6 envs |",
         "|---|---|" + ("---|" if wider else "") + "---|",
     ]

@@ -939,6 +939,22 @@ def test_a_run_off_a_terminal_prints_a_progress_line_now_and_then(tmp_path, monk
     assert lines and "/300 steps" in lines[-1] and "to go" in lines[-1]
 
 
+def test_a_resumed_runs_progress_line_shows_its_last_evaluation_not_nan(
+    tmp_path, monkeypatch, capsys
+):
+    from snapshotrl.algos import run_files
+
+    monkeypatch.setattr(run_files.Progress, "LINE_EVERY", 0.0)
+    settings = {**TINY, "total_timesteps": 400}
+    td3.train(td3.TD3Config(**settings, out=str(tmp_path)))
+    last = float(rows(tmp_path / "evaluations.csv")[-1]["return_mean"])
+    capsys.readouterr()
+    longer = {**settings, "total_timesteps": 600, "progress": True}
+    td3.train(td3.TD3Config(**longer, out=str(tmp_path)), resume=True)
+    lines = [line for line in capsys.readouterr().err.splitlines() if "steps/s" in line]
+    assert lines and f"last evaluation {last:.0f}," in lines[0] and "nan" not in lines[0]
+
+
 @pytest.mark.parametrize("algo", [td3, sac, ppo], ids=["td3", "sac", "ppo"])
 def test_tensorboard_gets_cleanrls_tags(tmp_path, monkeypatch, algo):
     tags = set()

@@ -67,6 +67,8 @@ class Evaluations:
         done = files.dir.evaluated_returns()  # after a resume: only those up to the checkpoint
         self.done = set(done)
         self.best = max(done.values(), default=-np.inf)
+        if done:  # a resumed run shows its last evaluation from its first progress line on
+            progress.last_eval = done[max(done)]
 
     def __call__(self, step: int, wall_time: float, final: bool = False) -> None:
         """Evaluate at multiples of ``eval_every``, and at the run's end (``final``) whatever

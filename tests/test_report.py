@@ -1128,6 +1128,22 @@ def test_the_dip_at_the_end_of_the_phase_is_measured_where_the_phase_ends(tmp_pa
     assert end["difference"] == pytest.approx(-baseline) and end["ci"][0] < end["ci"][1] < 0
 
 
+def test_the_runs_table_gives_each_runs_final_return_so_an_outlier_is_found_by_its_seed(tmp_path):
+    root = tmp_path / "runs"
+    for seed, end in ((1, 0.8), (2, 0.1), (3, 0.8)):  # seed 2 collapses over its last 20k steps
+        write_run(root, "Hopper-v4", "baseline", seed, np.where(STEPS < 180_000, 0.8, end))
+    refs = tmp_path / "refs.json"
+    refs.write_text(json.dumps(REFERENCES))
+    out = tmp_path / "report"
+    argv = ["report", str(root), "--out", str(out), "--reps", "50", "--references", str(refs)]
+    assert main([*argv, "--no-paper"]) == 0
+    text = (out / "report.md").read_text()
+    # the final return: the mean of the last 10% of the evaluations (180k-200k), in returns
+    low = REFERENCES["Hopper-v4"]["random"] + 0.1 * (3500.0 - 20.0)
+    row = f"| baseline | Hopper-v4 | 1, 2, 3 | 200,000 | 2804, {low:.0f}, 2804 | none |"
+    assert row in text.splitlines()
+
+
 def test_a_folder_of_links_to_runs_is_a_folder_of_runs(tmp_path):
     kept = tmp_path / "kept"
     for seed in (1, 2):

@@ -367,19 +367,21 @@ def _runs_left_out(scores: Scores) -> list[str]:
 
 
 def _runs_table(scores: Scores, variants: Sequence[str]) -> list[str]:
-    """Each variant's runs per env: their seeds, steps and settings."""
+    """Each variant's runs per env: their seeds, steps, each run's final return (an outlier
+    shows here, where a mean ± std hides which run it was) and settings."""
     md = [
         "### Runs",
         "",
-        "| variant | env | seeds | steps | settings off their defaults |",
-        "|---|---|---|---|---|",
+        "| variant | env | seeds | steps | final return, seed by seed | settings off their defaults |",
+        "|---|---|---|---|---|---|",
     ]
     for variant in variants:
         for env, runs in sorted(scores.runs[variant].items()):
             off = sorted({r.tag for r in runs})
+            finals = ", ".join(f"{x:.0f}" for x in scores.finals(variant, env, raw=True))
             md.append(
                 f"| {variant} | {env} | {', '.join(str(r.seed) for r in runs)} | {int(scores.steps[-1]):,} | "
-                f"{'; '.join(t.replace('__', ', ') for t in off if t) or 'none'} |"
+                f"{finals} | {'; '.join(t.replace('__', ', ') for t in off if t) or 'none'} |"
             )
     return md + [""]
 

@@ -183,6 +183,17 @@ def write_run(
         (run_dir / "done.json").write_text(json.dumps(done))
 
 
+def report_of(root, tmp_path):
+    """``snapshotrl report`` of the runs in ``root``, normalised by REFERENCES, 200 resamples,
+    nothing of the paper's: the folder it wrote."""
+    refs = tmp_path / "refs.json"
+    refs.write_text(json.dumps(REFERENCES))
+    out = tmp_path / "report"
+    argv = ["report", str(root), "--out", str(out), "--reps", "200", "--references", str(refs)]
+    assert main([*argv, "--no-paper"]) == 0
+    return out
+
+
 @pytest.fixture(scope="module")
 def fixture_runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("runs")
@@ -1109,11 +1120,7 @@ def test_the_dip_at_the_end_of_the_phase_is_measured_where_the_phase_ends(tmp_pa
         write_run(root, "Hopper-v4", "baseline", seed, 0.8 * np.minimum(STEPS / 150_000, 1) + noise)
         dip = np.where(STEPS <= 50_000, 0.0, 0.8 * np.minimum((STEPS - 50_000) / 50_000, 1))
         write_run(root, "Hopper-v4", "s3rl", seed, dip + noise)
-    refs = tmp_path / "refs.json"
-    refs.write_text(json.dumps(REFERENCES))
-    out = tmp_path / "report"
-    argv = ["report", str(root), "--out", str(out), "--reps", "200", "--references", str(refs)]
-    assert main([*argv, "--no-paper"]) == 0
+    out = report_of(root, tmp_path)
     text = (out / "report.md").read_text()
     table = text[text.index("### At the end of the snapshot phase") :].splitlines()
     row = next(x for x in table if x.startswith("| s3rl | Hopper-v4 |"))
@@ -1132,12 +1139,7 @@ def test_the_runs_table_gives_each_runs_final_return_so_an_outlier_is_found_by_i
     root = tmp_path / "runs"
     for seed, end in ((1, 0.8), (2, 0.1), (3, 0.8)):  # seed 2 collapses over its last 20k steps
         write_run(root, "Hopper-v4", "baseline", seed, np.where(STEPS < 180_000, 0.8, end))
-    refs = tmp_path / "refs.json"
-    refs.write_text(json.dumps(REFERENCES))
-    out = tmp_path / "report"
-    argv = ["report", str(root), "--out", str(out), "--reps", "50", "--references", str(refs)]
-    assert main([*argv, "--no-paper"]) == 0
-    text = (out / "report.md").read_text()
+    text = (report_of(root, tmp_path) / "report.md").read_text()
     # the final return: the mean of the last 10% of the evaluations (180k-200k), in returns
     low = REFERENCES["Hopper-v4"]["random"] + 0.1 * (3500.0 - 20.0)
     row = f"| baseline | Hopper-v4 | 1, 2, 3 | 200,000 | 2804, {low:.0f}, 2804 | none |"

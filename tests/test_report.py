@@ -1141,8 +1141,9 @@ def test_the_runs_table_gives_each_runs_final_return_so_an_outlier_is_found_by_i
         write_run(root, "Hopper-v4", "baseline", seed, np.where(STEPS < 180_000, 0.8, end))
     text = (report_of(root, tmp_path) / "report.md").read_text()
     # the final return: the mean of the last 10% of the evaluations (180k-200k), in returns
-    low = REFERENCES["Hopper-v4"]["random"] + 0.1 * (3500.0 - 20.0)
-    row = f"| baseline | Hopper-v4 | 1, 2, 3 | 200,000 | 2804, {low:.0f}, 2804 | none |"
+    ref = REFERENCES["Hopper-v4"]
+    high, low = (ref["random"] + x * (ref["teacher"] - ref["random"]) for x in (0.8, 0.1))
+    row = f"| baseline | Hopper-v4 | 1, 2, 3 | 200,000 | {high:.0f}, {low:.0f}, {high:.0f} | none |"
     assert row in text.splitlines()
 
 
